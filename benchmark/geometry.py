@@ -1,0 +1,165 @@
+"""LED layouts, pose grids, visibility and ground truth."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Camera, world_to_camera
+from .scene import GridPoses, Range, Scene, rng
+
+
+@dataclass(frozen=True, eq=False)
+class Pose:
+    pose_id: int
+    C: np.ndarray          # (3,) camera centre, world
+    R_wc: np.ndarray       # (3, 3) camera → world
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return quat_from_matrix(self.R_wc)
+
+
+@dataclass(frozen=True, eq=False)
+class LedMap:
+    """What the lights broadcast: id → world position (and size, and the id signal)."""
+
+    ids: np.ndarray            # (N,) int
+    positions: np.ndarray      # (N, 3)
+    radius_m: np.ndarray       # (N,)
+    frequency_hz: np.ndarray   # (N,) 0 where not frequency-modulated
+    luminous_flux_lm: np.ndarray | None = None   # (N,) for photometric solvers
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def position(self, led_id: int) -> np.ndarray:
+        return self.positions[int(np.nonzero(self.ids == led_id)[0][0])]
+
+    def lookup(self, led_ids: np.ndarray) -> np.ndarray:
+        """World positions of ``led_ids`` (N, 3); NaN for ids not on the map."""
+        idx = {int(i): k for k, i in enumerate(self.ids)}
+        out = np.full((len(led_ids), 3), np.nan)
+        for j, i in enumerate(led_ids):
+            k = idx.get(int(i))
+            if k is not None:
+                out[j] = self.positions[k]
+        return out
+
+
+# ------------------------------------------------------------------------------------ rotations
+def rot_x(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def rotvec_to_matrix(w: np.ndarray) -> np.ndarray:
+    w = np.asarray(w, dtype=float)
+    th = np.linalg.norm(w)
+    if th < 1e-12:
+        return np.eye(3)
+    k = w / th
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
+
+
+def phone_rotation(yaw: float, tilt: float = 0.0, tilt_azimuth: float = 0.0) -> np.ndarray:
+    """R_wc of a phone looking up: yaw about world z, then tilted by ``tilt`` towards ``tilt_azimuth``.
+
+    Yaw 0, tilt 0 is R_wc = I (camera z = world up, image x = world x).
+    """
+    axis = np.array([np.cos(tilt_azimuth + np.pi / 2), np.sin(tilt_azimuth + np.pi / 2), 0.0])
+    return rotvec_to_matrix(axis * tilt) @ rot_z(yaw)
+
+
+def quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), w ≥ 0."""
+    R = np.asarray(R, dtype=float)
+    t = np.trace(R)
+    if t > 0:
+        s = np.sqrt(t + 1.0) * 2
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    q = np.asarray(q)
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def matrix_from_quat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+# ------------------------------------------------------------------------------------ the scene
+def led_map(scene: Scene) -> LedMap:
+    pos = scene.led_positions()
+    n = len(pos)
+    mod = scene.leds.modulation
+    freq = np.asarray(mod.frequencies_hz, dtype=float) if mod.type == "frequency" else np.zeros(n)
+    return LedMap(ids=np.arange(n), positions=pos, radius_m=np.full(n, scene.leds.shape.radius_m),
+                  frequency_hz=freq, luminous_flux_lm=np.full(n, scene.leds.luminous_flux_lm))
+
+
+def poses(scene: Scene) -> list[Pose]:
+    """The scene's camera poses, in a fixed order; random draws are seeded per pose."""
+    P = scene.poses
+    out: list[Pose] = []
+    if isinstance(P, GridPoses):
+        zs = P.z_m.values() if isinstance(P.z_m, Range) else np.array([P.z_m])
+        o = P.orientation
+        for z in zs:
+            for y in P.y_m.values():
+                for x in P.x_m.values():
+                    i = len(out)
+                    R = phone_rotation(np.radians(o.yaw_deg), np.radians(o.tilt_deg),
+                                       np.radians(o.tilt_azimuth_deg))
+                    if o.jitter_deg > 0:
+                        g = rng(scene.seed, "pose-jitter", i)
+                        R = rotvec_to_matrix(g.normal(0, np.radians(o.jitter_deg), 3)) @ R
+                    out.append(Pose(i, np.array([x, y, z], dtype=float), R))
+    else:
+        for i in range(P.count):
+            g = rng(scene.seed, "pose", i)
+            C = np.array([g.uniform(*P.x_m), g.uniform(*P.y_m), g.uniform(*P.z_m)])
+            R = phone_rotation(np.radians(g.uniform(*P.yaw_deg)), np.radians(g.uniform(*P.tilt_deg)),
+                               g.uniform(-np.pi, np.pi))
+            out.append(Pose(i, C, R))
+    return out
+
+
+def visible(camera: Camera, pose: Pose, leds: LedMap, margin_px: float | None = None) -> np.ndarray:
+    """Which LEDs the camera images whole: in front, facing it, inside the frame.
+
+    An LED faces down; a camera above its plane sees only its back.  ``margin_px`` defaults to
+    the LED's projected radius so that a disk cut by the frame edge does not count as captured
+    (its centroid would be biased).
+    """
+    Xc = world_to_camera(leds.positions, pose.R_wc, pose.C)
+    below = pose.C[2] < leds.positions[:, 2]
+    if margin_px is None:
+        dist = np.maximum(np.linalg.norm(Xc, axis=1), 1e-9)
+        margin = leds.radius_m / dist * max(camera.fx, camera.fy) + 1.0
+        return below & np.array([camera.sees(Xc[i], m) for i, m in enumerate(margin)])
+    return below & camera.sees(Xc, margin_px)
+
+
+def frames_of(scene: Scene) -> list[tuple[int, int, int]]:
+    """(frame_id, pose_index, led_count) for every frame the scene defines."""
+    counts = scene.leds.led_counts
+    n_poses = len(poses(scene)) if scene.poses.type == "grid" else scene.poses.count
+    return [(p * len(counts) + j, p, k) for p in range(n_poses) for j, k in enumerate(counts)]
