@@ -169,7 +169,7 @@ class Leds(Strict):
             raise ValueError(f"{n} LEDs is more than the {MAX_LEDS} supported")
         order = self.activation_order
         if order is not None and sorted(order) != list(range(n)):
-            raise ValueError(f"activation_order must be a permutation of the LED ids 0..{n - 1}")
+            raise ValueError(f"activation_order: must be a permutation of the LED ids 0..{n - 1}")
         for k in self.counts or []:
             if k > n:
                 raise ValueError(f"counts: {k} is more than the {n} LEDs of the layout")
@@ -372,7 +372,7 @@ _TAGS = {"grid", "list", "none", "fixture", "disk", "frequency", "ook", "random"
 def format_validation_error(err: ValidationError, source: str) -> str:
     e = err.errors()[0]
     loc = [str(p) for p in e["loc"] if not (isinstance(p, str) and (p in _TAGS or "[" in p))]
-    key = ".".join(loc) or "(top level)"
+    key = ".".join(loc)
     msg = e["msg"].removeprefix("Value error, ")
     if e["type"] == "extra_forbidden":
         msg = "unknown key (check its spelling against the schema in the README)"
@@ -382,7 +382,9 @@ def format_validation_error(err: ValidationError, source: str) -> str:
     if e["type"] not in ("missing", "extra_forbidden") and isinstance(inp, (int, float, str)):
         msg += f" (got {inp!r})"
     more = len(err.errors()) - 1
-    return f"{source}: {key}: {msg}" + (f" [+{more} more]" if more else "")
+    # model-level checks name their own key at the start of the message
+    head = f"{source}: {key}: {msg}" if key else f"{source}: {msg}"
+    return head + (f" [+{more} more]" if more else "")
 
 
 def _read_yaml(path: Path) -> Any:

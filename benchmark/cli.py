@@ -1,0 +1,199 @@
+"""``occbench``: argument parsing and error-to-exit-code mapping only; the work is in the library."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+EPILOG = """examples:
+  occbench run scenes/ci-small.yaml --out out/ci-small      render, evaluate and report a scene
+  occbench render scenes/paper-sim.yaml --out data/paper-sim   only make the dataset (resumable)
+  occbench evaluate data/paper-sim --out results/paper-sim     score every solver on a dataset
+  occbench detect photo.jpg --camera camera.json --leds leds.csv   find and decode LEDs in a photo
+  occbench score data/paper-sim estimates.csv --out out/mine   score a solver written elsewhere
+  occbench solvers                                             list the available solvers
+
+exit codes: 0 success, 2 bad input (one line names the file, key or row), 1 internal error."""
+
+
+def _render_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("rendering")
+    g.add_argument("--no-resume", dest="resume", action="store_false",
+                   help="re-render everything instead of keeping frames a previous run finished")
+    g.add_argument("--resume", dest="resume", action="store_true", default=True,
+                   help="keep the frames a previous (possibly interrupted) run finished (default)")
+    g.add_argument("--keep-layers", action="store_true",
+                   help="also store the linear radiance layers (EXR) so frames can be re-composed")
+    g.add_argument("--scale", type=float, metavar="S",
+                   help="render at S x the camera's resolution (intrinsics scale consistently)")
+    g.add_argument("--spp", type=int, metavar="N", help="samples per pixel (overrides render.spp)")
+    g.add_argument("--poses", type=int, metavar="N", dest="max_poses",
+                   help="render only the first N poses (a quick look)")
+    g.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local: this machine (default); dask: a Dask cluster")
+    g.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes (local pool or a dask LocalCluster); default: one process, "
+                        "all cores")
+    g.add_argument("--scheduler", metavar="ADDR", help="address of a running Dask scheduler, "
+                   "e.g. tcp://host:8786 (with --executor dask)")
+
+
+def _eval_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("evaluation")
+    g.add_argument("--solver", action="append", dest="solvers", metavar="NAME",
+                   help="a solver to run (repeatable): a built-in name, an entry point, or "
+                        "path/to/file.py:ClassName; default: every available solver")
+    g.add_argument("--mode", choices=("oracle", "decoded"), default="oracle",
+                   help="LED ids from the ground truth (oracle) or decoded from the light (decoded)")
+    g.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="per-frame time limit for a solver, seconds (default 10)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="occbench", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
+        description="occbench: a physically rendered benchmark for camera-based indoor positioning "
+                    "with ceiling LEDs (optical camera communication).")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    ap.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("render", help="render a scene into a dataset folder",
+                       description="Path-trace a scene file into a dataset (images, camera, LED map, "
+                                   "ground truth). Interrupted runs resume where they stopped.")
+    p.add_argument("scene", help="scene file (YAML), or a preset name such as paper-sim")
+    p.add_argument("--out", required=True, help="dataset folder to write")
+    _render_args(p)
+
+    p = sub.add_parser("evaluate", help="detect, solve and score a dataset",
+                       description="Detect the LEDs in every frame, run the solvers, score them against "
+                                   "the ground truth and write metrics, tables and plots.")
+    p.add_argument("dataset", help="dataset folder made by `occbench render`")
+    p.add_argument("--out", required=True, help="report folder to write")
+    _eval_args(p)
+
+    p = sub.add_parser("run", help="render, evaluate and report a scene",
+                       description="Render a scene (resuming an earlier run), evaluate every solver and "
+                                   "write the report into --out.")
+    p.add_argument("scene", help="scene file (YAML), or a preset name such as paper-sim")
+    p.add_argument("--out", required=True, help="report folder to write")
+    p.add_argument("--dataset", help="where to keep the rendered dataset (default: OUT/dataset)")
+    _render_args(p)
+    _eval_args(p)
+
+    p = sub.add_parser("detect", help="find (and decode) the LEDs in one image",
+                       description="Find the LEDs in a photo or rendered frame and decode their ids; "
+                                   "prints one row per LED, or writes them with --out.")
+    p.add_argument("image", help="PNG (16-bit raw-like) or JPEG image")
+    p.add_argument("--camera", required=True, help="camera.json with K, distortion, resolution_px, row_time_s")
+    p.add_argument("--leds", required=True, help="leds.csv: led_id,x_m,y_m,z_m,radius_m,frequency_hz")
+    p.add_argument("--out", help="write the detections to this CSV instead of printing them")
+
+    p = sub.add_parser("score", help="score an estimates CSV made by an external solver",
+                       description="Validate and score estimates written by a solver in any language "
+                                   "(frame_id,x_m,y_m,z_m,qw,qx,qy,qz,time_ms) exactly like a built-in.")
+    p.add_argument("dataset", help="dataset folder")
+    p.add_argument("estimates", help="estimates CSV")
+    p.add_argument("--out", required=True, help="report folder to write")
+    p.add_argument("--name", help="solver name to report (default: the CSV's file name)")
+
+    sub.add_parser("solvers", help="list the available solvers",
+                   description="List built-in and installed solvers with what each uses.")
+    return ap
+
+
+def _scene(args):
+    from .scene import load_scene, scene_from_dict
+
+    scene = load_scene(args.scene)
+    over = {}
+    if getattr(args, "scale", None) is not None:
+        over["scale"] = args.scale
+    if getattr(args, "spp", None) is not None:
+        over["spp"] = args.spp
+    if over:
+        d = scene.to_dict()
+        d["render"] = {**d["render"], **over}
+        scene = scene_from_dict(d, f"{args.scene} (with --scale/--spp)")
+    return scene
+
+
+def _render_kw(args) -> dict:
+    if args.executor != "dask" and args.scheduler:
+        raise ValueError("--scheduler goes with --executor dask")
+    return dict(resume=args.resume, keep_layers=args.keep_layers, executor=args.executor,
+                workers=args.workers, scheduler=args.scheduler, max_poses=args.max_poses)
+
+
+def _print_table(table, out: Path) -> None:
+    cols = [c for c in ("solver", "led_count", "rmse_3d_m", "median_m", "fail_rate", "n_frames")
+            if c in table.columns]
+    print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(f"\nreport written to {out}/")
+
+
+def dispatch(args) -> int:
+    from . import pipeline
+
+    progress = not args.quiet
+    if args.command == "render":
+        out = pipeline.render_dataset(_scene(args), args.out, progress=progress, **_render_kw(args))
+        print(f"dataset written to {out}/")
+    elif args.command == "evaluate":
+        table = pipeline.evaluate_dataset(args.dataset, args.out, solvers=args.solvers, mode=args.mode,
+                                          timeout_s=args.timeout, progress=progress)
+        _print_table(table, Path(args.out))
+    elif args.command == "run":
+        table = pipeline.run(_scene(args), args.out, solvers=args.solvers, mode=args.mode,
+                             progress=progress, dataset=args.dataset, **_render_kw(args))
+        _print_table(table, Path(args.out))
+    elif args.command == "detect":
+        from .detect import detect_file
+
+        df = detect_file(args.image, args.camera, args.leds)
+        if args.out:
+            from .dataset import atomic_write
+            atomic_write(args.out, df.to_csv(index=False))
+            print(f"{len(df)} LED(s) written to {args.out}")
+        else:
+            print(df.to_csv(index=False), end="")
+    elif args.command == "score":
+        table = pipeline.score_estimates(args.dataset, args.estimates, args.out, name=args.name)
+        _print_table(table, Path(args.out))
+    elif args.command == "solvers":
+        from solvers import available_solvers
+
+        for name, info in available_solvers().items():
+            print(f"{name:20s} {info.inputs:14s} {info.description}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(format="occbench: %(levelname)s: %(message)s", level=logging.INFO,
+                        stream=sys.stderr)
+    from .dataset import DatasetError
+    from .scene import SceneError
+
+    try:
+        return dispatch(args)
+    except (SceneError, DatasetError, ValueError, FileNotFoundError, PermissionError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"occbench: error: {msg}", file=sys.stderr)
+        if args.debug:
+            raise
+        return 2
+    except KeyboardInterrupt:
+        print("occbench: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the one place internal errors are reported
+        if args.debug:
+            raise
+        print(f"occbench: internal error: {type(exc).__name__}: {exc} (rerun with --debug for the "
+              "traceback, and please report it)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,388 @@
+"""The stages wired together: scene → dataset → detections → estimates → scores → report.
+
+Each function here is what one CLI command does; the CLI only parses arguments and maps errors to
+exit codes.  Heavy modules (Mitsuba above all) are imported where they are first needed, so that
+``occbench --help`` and validation errors answer at once.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from . import geometry
+from .camera import Camera
+from .dataset import (Dataset, DatasetWriter, atomic_write, leds_to_table, open_dataset, parse_ids)
+from .geometry import Pose, led_map, visible
+from .records import Detections, ImuPrior, Observation
+from .scene import Scene, rng
+
+log = logging.getLogger("occbench")
+
+
+def image_name(frame_id: int, output: str) -> str:
+    return f"images/frame_{frame_id:06d}.{'jpg' if output == 'jpeg' else 'png'}"
+
+
+@dataclass(frozen=True)
+class FramePlan:
+    frame_id: int
+    pose: Pose
+    led_count: int
+    active: tuple[int, ...]
+    image: str
+
+
+def plan(scene: Scene) -> list[FramePlan]:
+    """Every frame of the scene: each pose × each LED count, in a fixed order."""
+    order, counts = scene.leds.order, scene.leds.led_counts
+    out = []
+    for p in geometry.poses(scene):
+        for j, k in enumerate(counts):
+            fid = p.pose_id * len(counts) + j
+            out.append(FramePlan(fid, p, k, tuple(order[:k]), image_name(fid, scene.camera.sensor.output)))
+    return out
+
+
+def scene_camera(scene: Scene) -> Camera:
+    return Camera.from_spec(scene.camera, scene.render.scale)
+
+
+# ------------------------------------------------------------------------------ ground truth
+def truth_tables(scene: Scene, frames: Sequence[FramePlan]) -> dict[str, pd.DataFrame]:
+    """frames.csv, imu.csv and truth/*.csv: pure functions of the scene, no rendering needed."""
+    cam, leds = scene_camera(scene), led_map(scene)
+    f_rows, gt_rows, lp_rows, imu_rows = [], [], [], []
+    vis_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for fr in frames:
+        p = fr.pose
+        if p.pose_id not in vis_cache:
+            vis_cache[p.pose_id] = (visible(cam, p, leds), cam.project(leds.positions, p.R_wc, p.C))
+        vis, uv = vis_cache[p.pose_id]
+        active = np.zeros(len(leds), bool)
+        active[list(fr.active)] = True
+        f_rows.append({"frame_id": fr.frame_id, "pose_id": p.pose_id, "led_count": fr.led_count,
+                       "active_leds": " ".join(map(str, fr.active)), "image": fr.image})
+        q = p.quaternion
+        gt_rows.append({"frame_id": fr.frame_id, "x_m": p.C[0], "y_m": p.C[1], "z_m": p.C[2],
+                        "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3],
+                        "captured_leds": int((vis & active).sum())})
+        for i in fr.active:
+            lp_rows.append({"frame_id": fr.frame_id, "led_id": int(leds.ids[i]), "u_px": uv[i, 0],
+                            "v_px": uv[i, 1], "visible": int(vis[i])})
+        imu = geometry.simulate_imu(scene, p, fr.frame_id)
+        imu_rows.append({"frame_id": fr.frame_id, "gravity_x": imu.gravity_c[0], "gravity_y": imu.gravity_c[1],
+                         "gravity_z": imu.gravity_c[2], "yaw_rad": imu.yaw_rad})
+    return {"frames.csv": pd.DataFrame(f_rows), "imu.csv": pd.DataFrame(imu_rows),
+            "truth/ground_truth.csv": pd.DataFrame(gt_rows), "truth/led_pixels.csv": pd.DataFrame(lp_rows)}
+
+
+def sparse_poses(scene: Scene, frames: Sequence[FramePlan], min_leds: int = 3) -> list[tuple[int, int]]:
+    """(pose_id, captured) for poses that capture fewer than ``min_leds`` of the LEDs switched on."""
+    cam, leds = scene_camera(scene), led_map(scene)
+    out = []
+    for fr in frames:
+        n = int((visible(cam, fr.pose, leds)[list(fr.active)]).sum())
+        if n < min_leds:
+            out.append((fr.pose.pose_id, fr.led_count, n))
+    return out
+
+
+# ---------------------------------------------------------------------------------- render
+def camera_json(scene: Scene) -> dict:
+    from .sensor import photometric_calibration
+
+    cam = scene_camera(scene)
+    d = cam.to_json()
+    d["photometric"] = photometric_calibration(scene.camera, scene.render.scale)
+    d["sensor"] = scene.camera.sensor.model_dump(mode="json")
+    return d
+
+
+def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
+                       keep_layers: bool = False) -> dict[str, bytes]:
+    """One task: render a pose's layers, compose and expose each of its frames. Returns files."""
+    from .render import render_pose
+    from .sensor import Sensor, compose, encode
+
+    cam = scene_camera(scene)
+    layers = render_pose(scene, cam, pose)
+    sensor = Sensor.from_spec(scene.camera, scene.render.scale)
+    out: dict[str, bytes] = {}
+    for fr in frames:
+        g = rng(scene.seed, "frame", fr.frame_id)
+        radiance = compose(layers, list(fr.active), scene, fr.frame_id, g)
+        dn = sensor.capture(radiance, g)
+        out[fr.image] = encode(dn, scene.camera.sensor)
+    if keep_layers:
+        from .render import exr_bytes
+        base = f"layers/pose_{pose.pose_id:04d}"
+        out[f"{base}/ambient.exr"] = exr_bytes(layers.ambient)
+        for i, layer in sorted(layers.leds.items()):
+            out[f"{base}/led_{i:02d}.exr"] = exr_bytes(layer)
+    return out
+
+
+def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_layers: bool = False,
+                   progress: bool = True, executor: str = "local", workers: int | None = None,
+                   scheduler: str | None = None, max_poses: int | None = None) -> Path:
+    """Render ``scene`` into the dataset folder ``out``; a rerun does only what is missing."""
+    from .executor import run_tasks
+
+    out = Path(out)
+    frames = plan(scene)
+    sparse = sparse_poses(scene, frames)
+    if sparse:
+        poses_txt = ", ".join(f"pose {p} ({n} of {k} LEDs)" for p, k, n in sparse[:12])
+        log.warning("%d frame(s) capture fewer than 3 LEDs: %s%s", len(sparse), poses_txt,
+                    " …" if len(sparse) > 12 else "")
+    writer = DatasetWriter(out, scene, resume=resume)
+    by_pose: dict[int, list[FramePlan]] = {}
+    for fr in frames:
+        by_pose.setdefault(fr.pose.pose_id, []).append(fr)
+    pose_ids = sorted(by_pose)[: max_poses] if max_poses else sorted(by_pose)
+
+    def expected(pid: int) -> list[str]:
+        names = [fr.image for fr in by_pose[pid]]
+        if keep_layers:
+            names.append(f"layers/pose_{pid:04d}/ambient.exr")
+        return names
+
+    todo = [pid for pid in pose_ids if not all(writer.done(n) for n in expected(pid))]
+    if len(todo) < len(pose_ids):
+        log.info("resuming: %d of %d poses already rendered", len(pose_ids) - len(todo), len(pose_ids))
+    writer.commit("partial")
+
+    def finished(pid: int, files: dict[str, bytes]) -> None:
+        for rel, data in files.items():
+            writer.write(rel, data)
+        writer.commit("partial")
+
+    tasks = [(pid, (scene, by_pose[pid][0].pose, by_pose[pid], keep_layers)) for pid in todo]
+    run_tasks(render_pose_frames, tasks, finished, executor=executor, workers=workers,
+              scheduler=scheduler, progress=progress, unit="pose",
+              frames_per_task=len(scene.leds.led_counts), desc=f"render {scene.name}")
+
+    all_frames = [fr for pid in pose_ids for fr in by_pose[pid]]
+    writer.write("camera.json", json.dumps(camera_json(scene), indent=1, sort_keys=True) + "\n")
+    writer.write_table("leds.csv", leds_to_table(led_map(scene)))
+    for rel, df in truth_tables(scene, all_frames).items():
+        writer.write_table(rel, df)
+    writer.commit("complete")
+    return out
+
+
+# -------------------------------------------------------------------------------- evaluate
+def imu_prior(row, scene: Scene) -> ImuPrior:
+    g = np.array([row.gravity_x, row.gravity_y, row.gravity_z], dtype=float)
+    return ImuPrior(g, float(row.yaw_rad), np.radians(scene.imu.tilt_sigma_deg),
+                    np.radians(scene.imu.yaw_sigma_deg))
+
+
+def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> pd.DataFrame:
+    """Run the detector on every frame; one row per blob found."""
+    from tqdm import tqdm
+
+    from .detect import detect
+    from .sensor import decode
+
+    _, led_pixels = ds.truth() if mode == "oracle" else (None, None)
+    sensor = ds.scene.camera.sensor
+    sat = (2 ** sensor.bit_depth - 1) if sensor.output == "png16" else 255
+    rows = []
+    for fr in tqdm(list(ds.frames.itertuples(index=False)), desc="detect", unit="frame",
+                   disable=not progress, leave=False):
+        img = decode(ds.image_path(fr.image))
+        expected = None
+        if led_pixels is not None:
+            lp = led_pixels[(led_pixels.frame_id == fr.frame_id) & (led_pixels.visible == 1)]
+            expected = {int(r.led_id): (float(r.u_px), float(r.v_px)) for r in lp.itertuples()}
+        d = detect(img, ds.camera, ds.leds, black_level=sensor.black_level_dn, saturation_dn=sat,
+                   mode=mode, expected=expected, row_time_s=ds.camera.row_time_s)
+        for i in range(len(d)):
+            rows.append({"frame_id": int(fr.frame_id), "led_id": int(d.led_id[i]), "u_px": float(d.u[i]),
+                         "v_px": float(d.v[i]), "area_px": float(d.area[i]), "flux": float(d.flux[i]),
+                         "saturated": bool(d.saturated[i]),
+                         "confidence": float(d.confidence[i]) if d.confidence is not None else 1.0})
+    cols = ["frame_id", "led_id", "u_px", "v_px", "area_px", "flux", "saturated", "confidence"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def observations(ds: Dataset, dets: pd.DataFrame) -> list[Observation]:
+    imu = ds.imu.set_index("frame_id")
+    photometric = ds.camera_json.get("photometric")
+    groups = {fid: g for fid, g in dets[dets.led_id >= 0].groupby("frame_id")}
+    obs = []
+    for fid in ds.frames.frame_id:
+        g = groups.get(fid)
+        if g is None:
+            d = Detections.empty()
+        else:
+            d = Detections(g.led_id.to_numpy(int), g.u_px.to_numpy(float), g.v_px.to_numpy(float),
+                           g.area_px.to_numpy(float), g.flux.to_numpy(float), g.saturated.to_numpy(bool),
+                           g.confidence.to_numpy(float))
+        prior = imu_prior(imu.loc[fid], ds.scene) if fid in imu.index else None
+        obs.append(Observation(str(fid), d, ds.camera, ds.leds, prior, None, photometric))
+    return obs
+
+
+def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[str] | None = None,
+                     mode: str = "oracle", timeout_s: float = 10.0, progress: bool = True) -> pd.DataFrame:
+    """Detect, solve with every solver, score and report ``dataset`` into ``out``."""
+    from tqdm import tqdm
+
+    from . import evaluate, harness, report
+    from solvers import available_solvers, make_solver
+
+    ds = open_dataset(dataset)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    dets = detect_frames(ds, mode, progress)
+    atomic_write(out / "detections.csv", dets.to_csv(index=False))
+    obs = observations(ds, dets)
+    names = list(solvers) if solvers else list(available_solvers())
+    gt, led_pixels = ds.truth()
+    frames = ds.frames.merge(gt.rename(columns={"x_m": "true_x_m", "y_m": "true_y_m", "z_m": "true_z_m"}),
+                             on="frame_id")
+    rows = []
+    for name in tqdm(names, desc="solve", unit="solver", disable=not progress, leave=False):
+        solver = make_solver(name)
+        for r in harness.run_solver(solver, obs, timeout_s=timeout_s):
+            rows.append({"frame_id": int(r.frame_id), "solver": solver.name, "ok": bool(r.ok),
+                         "reason": r.reason or "", "x_m": r.position[0], "y_m": r.position[1],
+                         "z_m": r.position[2], "time_ms": r.time_ms})
+    est = pd.DataFrame(rows)
+    per_frame = est.merge(frames, on="frame_id")
+    per_frame["crlb_rmse_3d_m"] = frame_crlb(ds, dets, led_pixels, gt).reindex(per_frame.frame_id).to_numpy()
+    scored = evaluate.score_frames(per_frame)
+    table = evaluate.metrics(scored)
+    meta = {"dataset_sha256": ds.sha256, "package_version": ds.manifest.get("package_version"),
+            "scene": ds.scene.name, "mode": mode}
+    report.write_scene_report(scored, table, ds.scene.name, out, room_size_m=ds.scene.room.size_m)
+    atomic_write(out / "meta.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    return table
+
+
+def frame_crlb(ds: Dataset, dets: pd.DataFrame, led_pixels: pd.DataFrame, gt: pd.DataFrame) -> pd.Series:
+    """Per frame: the Cramér–Rao bound on position for the LEDs detected with an id, with the
+    centroid noise measured for that frame's LED count."""
+    from . import evaluate
+    from .geometry import matrix_from_quat
+
+    frames = ds.frames.set_index("frame_id")
+    gts = gt.set_index("frame_id")
+    sigma = {}
+    for k, fids in frames.groupby("led_count").groups.items():
+        sigma[k] = evaluate.centroid_sigma(dets[dets.frame_id.isin(fids)],
+                                           led_pixels[led_pixels.frame_id.isin(fids)])
+    out = {}
+    for fid, g in dets[dets.led_id >= 0].groupby("frame_id"):
+        t = gts.loc[fid]
+        pose = Pose(-1, np.array([t.x_m, t.y_m, t.z_m]), matrix_from_quat([t.qw, t.qx, t.qy, t.qz]))
+        pts = ds.leds.lookup(g.led_id.unique())
+        s = sigma[frames.loc[fid, "led_count"]]
+        out[fid] = evaluate.crlb_rmse_3d(ds.camera, pose, pts, s) if len(pts) >= 3 and np.isfinite(s) else np.nan
+    return pd.Series(out, dtype=float)
+
+
+def run(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None = None, mode: str = "oracle",
+        progress: bool = True, dataset: str | Path | None = None, **render_kw) -> pd.DataFrame:
+    """Render (or resume) the scene's dataset, evaluate every solver, and report into ``out``."""
+    out = Path(out)
+    ds_dir = Path(dataset) if dataset else out / "dataset"
+    render_dataset(scene, ds_dir, progress=progress, **render_kw)
+    return evaluate_dataset(ds_dir, out, solvers=solvers, mode=mode, progress=progress)
+
+
+# ------------------------------------------------------------------------- external solvers
+ESTIMATE_COLUMNS = ["frame_id", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz", "time_ms"]
+
+
+def read_estimates(path: str | Path, frame_ids: Sequence[int]) -> pd.DataFrame:
+    """Validate an external solver's estimates CSV strictly, naming the row of the first problem.
+
+    An empty position (all of x_m, y_m, z_m blank) marks a frame the solver gave up on; the
+    quaternion may be blank when the solver does not estimate rotation.
+    """
+    from .dataset import DatasetError
+
+    path = Path(path)
+    try:
+        raw = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: no such file") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+    if list(raw.columns) != ESTIMATE_COLUMNS:
+        raise DatasetError(f"{path}: header must be {','.join(ESTIMATE_COLUMNS)} "
+                           f"(got {','.join(map(str, raw.columns))})")
+    known = set(int(f) for f in frame_ids)
+    seen: set[int] = set()
+    out = []
+    for i, r in enumerate(raw.itertuples(index=False)):
+        row = i + 2
+        try:
+            fid = int(r.frame_id)
+        except ValueError:
+            raise DatasetError(f"{path}: row {row}: frame_id {r.frame_id!r} is not an integer") from None
+        if fid not in known:
+            raise DatasetError(f"{path}: row {row}: frame_id {fid} is not a frame of this dataset")
+        if fid in seen:
+            raise DatasetError(f"{path}: row {row}: frame_id {fid} appears twice")
+        seen.add(fid)
+        vals = {}
+        for col in ESTIMATE_COLUMNS[1:]:
+            s = getattr(r, col).strip()
+            if s == "":
+                vals[col] = np.nan
+                continue
+            try:
+                v = float(s)
+            except ValueError:
+                raise DatasetError(f"{path}: row {row}, column {col}: {s!r} is not a number") from None
+            if not np.isfinite(v):
+                raise DatasetError(f"{path}: row {row}, column {col}: {s!r} is not finite "
+                                   "(leave x_m,y_m,z_m empty for a frame without an estimate)")
+            vals[col] = v
+        pos = [vals["x_m"], vals["y_m"], vals["z_m"]]
+        if any(np.isnan(pos)) and not all(np.isnan(pos)):
+            raise DatasetError(f"{path}: row {row}: x_m, y_m, z_m must be all given or all empty")
+        q = [vals[c] for c in ("qw", "qx", "qy", "qz")]
+        if any(np.isnan(q)) and not all(np.isnan(q)):
+            raise DatasetError(f"{path}: row {row}: qw, qx, qy, qz must be all given or all empty")
+        if not any(np.isnan(q)) and abs(np.linalg.norm(q) - 1) > 1e-3:
+            raise DatasetError(f"{path}: row {row}: the quaternion is not a unit quaternion")
+        out.append({"frame_id": fid, **vals})
+    missing = sorted(known - seen)
+    if missing:
+        raise DatasetError(f"{path}: no row for frame_id {missing[0]}" +
+                           (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "") +
+                           "; write a row with empty x_m,y_m,z_m for a frame without an estimate")
+    return pd.DataFrame(out)
+
+
+def score_estimates(dataset: str | Path, estimates: str | Path, out: str | Path,
+                    name: str | None = None) -> pd.DataFrame:
+    """Score an external solver's CSV exactly as a built-in is scored."""
+    from . import evaluate, report
+
+    ds = open_dataset(dataset)
+    est = read_estimates(estimates, ds.frames.frame_id.tolist())
+    gt, _ = ds.truth()
+    frames = ds.frames.merge(gt.rename(columns={"x_m": "true_x_m", "y_m": "true_y_m", "z_m": "true_z_m"}),
+                             on="frame_id")
+    est["solver"] = name or Path(estimates).stem
+    est["ok"] = est[["x_m", "y_m", "z_m"]].notna().all(axis=1)
+    est["reason"] = np.where(est.ok, "", "no estimate")
+    per_frame = est.merge(frames, on="frame_id")
+    scored = evaluate.score_frames(per_frame)
+    table = evaluate.metrics(scored)
+    out = Path(out)
+    report.write_scene_report(scored, table, ds.scene.name, out, room_size_m=ds.scene.room.size_m)
+    return table
