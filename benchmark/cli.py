@@ -98,6 +98,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="report folder to write")
     p.add_argument("--name", help="solver name to report (default: the CSV's file name)")
 
+    p = sub.add_parser("leaderboard", help="regenerate results/ and the leaderboards",
+                       description="Render what is missing, evaluate every built-in solver on each "
+                                   "leaderboard scene, and write results/<scene>/, "
+                                   "results/LEADERBOARD.md and results/index.html. With --check, "
+                                   "regenerate into a temporary folder instead and fail, naming the "
+                                   "file and figure, where results/ differs.")
+    p.add_argument("--scene", action="append", dest="scenes", metavar="NAME",
+                   help="a scene to (re)generate (repeatable; default: paper-sim, paper-exp, ci-small)")
+    p.add_argument("--check", action="store_true", help="verify results/ instead of writing it")
+    p.add_argument("--no-render", dest="render", action="store_false",
+                   help="only re-rank the scene results already in results/")
+    p.add_argument("--results", default="results", help="results folder (default: results)")
+    p.add_argument("--data", default="data", help="dataset cache folder (default: data)")
+
     sub.add_parser("solvers", help="list the available solvers",
                    description="List built-in and installed solvers with what each uses.")
     return ap
@@ -161,6 +175,21 @@ def dispatch(args) -> int:
     elif args.command == "score":
         table = pipeline.score_estimates(args.dataset, args.estimates, args.out, name=args.name)
         _print_table(table, Path(args.out))
+    elif args.command == "leaderboard":
+        if args.check:
+            problems = pipeline.check_leaderboard(args.results, args.data, args.scenes, progress=progress)
+            for p in problems:
+                print(f"occbench: differs: {p}", file=sys.stderr)
+            if problems:
+                print(f"occbench: {len(problems)} figure(s) in {args.results}/ are not reproduced; "
+                      "regenerate with `occbench leaderboard` and commit", file=sys.stderr)
+                return 1
+            print(f"{args.results}/ reproduces (within {pipeline.CHECK_RTOL:.0%} / "
+                  f"{pipeline.CHECK_ATOL_M * 1e3:g} mm)")
+        else:
+            path = pipeline.leaderboard(args.results, args.data, args.scenes, render=args.render,
+                                        progress=progress)
+            print(f"leaderboard written to {path}")
     elif args.command == "solvers":
         from solvers import available_solvers
 

@@ -259,7 +259,12 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
                          "z_m": r.position[2], "time_ms": r.time_ms})
     est = pd.DataFrame(rows)
     per_frame = est.merge(frames, on="frame_id")
-    per_frame["crlb_rmse_3d_m"] = frame_crlb(ds, dets, led_pixels, gt).reindex(per_frame.frame_id).to_numpy()
+    # The bound for each frame's own geometry (the LEDs detected with an id) and the centroid
+    # noise measured over the frames with the same LED count.
+    sigma = evaluate.centroid_sigma_by(dets, led_pixels, ds.frames)
+    crlb = evaluate.frame_crlb(ds.camera, gt, dets, ds.leds,
+                               ds.frames.set_index("frame_id").led_count.map(sigma))
+    per_frame = per_frame.merge(crlb, on="frame_id", how="left")
     scored = evaluate.score_frames(per_frame)
     table = evaluate.metrics(scored)
     meta = {"dataset_sha256": ds.sha256, "package_version": ds.manifest.get("package_version"),
@@ -267,28 +272,6 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
     report.write_scene_report(scored, table, ds.scene.name, out, room_size_m=ds.scene.room.size_m)
     atomic_write(out / "meta.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
     return table
-
-
-def frame_crlb(ds: Dataset, dets: pd.DataFrame, led_pixels: pd.DataFrame, gt: pd.DataFrame) -> pd.Series:
-    """Per frame: the Cramér–Rao bound on position for the LEDs detected with an id, with the
-    centroid noise measured for that frame's LED count."""
-    from . import evaluate
-    from .geometry import matrix_from_quat
-
-    frames = ds.frames.set_index("frame_id")
-    gts = gt.set_index("frame_id")
-    sigma = {}
-    for k, fids in frames.groupby("led_count").groups.items():
-        sigma[k] = evaluate.centroid_sigma(dets[dets.frame_id.isin(fids)],
-                                           led_pixels[led_pixels.frame_id.isin(fids)])
-    out = {}
-    for fid, g in dets[dets.led_id >= 0].groupby("frame_id"):
-        t = gts.loc[fid]
-        pose = Pose(-1, np.array([t.x_m, t.y_m, t.z_m]), matrix_from_quat([t.qw, t.qx, t.qy, t.qz]))
-        pts = ds.leds.lookup(g.led_id.unique())
-        s = sigma[frames.loc[fid, "led_count"]]
-        out[fid] = evaluate.crlb_rmse_3d(ds.camera, pose, pts, s) if len(pts) >= 3 and np.isfinite(s) else np.nan
-    return pd.Series(out, dtype=float)
 
 
 def run(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None = None, mode: str = "oracle",
@@ -386,3 +369,82 @@ def score_estimates(dataset: str | Path, estimates: str | Path, out: str | Path,
     out = Path(out)
     report.write_scene_report(scored, table, ds.scene.name, out, room_size_m=ds.scene.room.size_m)
     return table
+
+
+# ------------------------------------------------------------------------------ leaderboards
+LEADERBOARD_SCENES = ("paper-sim", "paper-exp", "ci-small")
+# --check tolerance: the renders are seeded, so a rerun on the same kind of machine gives the same
+# bytes; across CPUs Mitsuba's floating point may differ in the last bits, which can move a
+# centroid slightly.  Errors must agree to 2 % or 0.2 mm, rates exactly.
+CHECK_RTOL, CHECK_ATOL_M = 0.02, 2e-4
+
+
+def leaderboard(results: str | Path = "results", data: str | Path = "data",
+                scenes: Sequence[str] | None = None, *, render: bool = True, progress: bool = True) -> Path:
+    """Regenerate results/<scene>/ for each scene (rendering what is missing) and the leaderboards."""
+    from . import report
+    from .scene import load_scene
+
+    results, data = Path(results), Path(data)
+    names = list(scenes) if scenes else list(LEADERBOARD_SCENES)
+    if render:
+        for name in names:
+            run(load_scene(name), results / name, dataset=data / name, progress=progress)
+    others = {q.parent.name for q in results.glob("*/metrics.csv")} - set(LEADERBOARD_SCENES)
+    ranked = list(LEADERBOARD_SCENES) + sorted(others)
+    rows = []
+    for name in ranked:
+        mpath = results / name / "metrics.csv"
+        if not mpath.exists():
+            continue
+        meta_path = results / name / "meta.json"
+        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        rows.append((name, pd.read_csv(mpath), meta))
+    if not rows:
+        raise ValueError(f"{results}: no scene results to rank; run `occbench leaderboard` to make them")
+    report.write_leaderboard(rows, results / "LEADERBOARD.md")
+    report.write_index_html(rows, results / "index.html")
+    return results / "LEADERBOARD.md"
+
+
+def compare_results(expected: Path, actual: Path, scenes: Sequence[str]) -> list[str]:
+    """Figures of ``expected`` (committed results/) that ``actual`` (a fresh run) does not reproduce."""
+    problems = []
+    ignore = {"median_time_ms", "mean_time_ms", "time_ms"}
+    for name in scenes:
+        a_path, b_path = expected / name / "metrics.csv", actual / name / "metrics.csv"
+        if not a_path.exists():
+            problems.append(f"{a_path}: missing from the committed results")
+            continue
+        a, b = pd.read_csv(a_path), pd.read_csv(b_path)
+        key = [c for c in ("solver", "led_count") if c in a.columns]
+        if list(a.columns) != list(b.columns):
+            problems.append(f"{a_path}: columns differ from a fresh run ({', '.join(b.columns)})")
+            continue
+        m = a.merge(b, on=key, how="outer", suffixes=("", "_new"), indicator=True)
+        for r in m[m["_merge"] != "both"].itertuples():
+            problems.append(f"{a_path}: row {tuple(getattr(r, k) for k in key)} is "
+                            f"{'only in the committed file' if r._merge == 'left_only' else 'new in a fresh run'}")
+        m = m[m["_merge"] == "both"]
+        for col in a.columns:
+            if col in key or col in ignore or not np.issubdtype(a[col].dtype, np.number):
+                continue
+            x, y = m[col].to_numpy(float), m[f"{col}_new"].to_numpy(float)
+            atol = CHECK_ATOL_M if col.endswith("_m") else 1e-9
+            bad = ~(np.isclose(x, y, rtol=CHECK_RTOL, atol=atol) | (np.isnan(x) & np.isnan(y)))
+            for i in np.nonzero(bad)[0]:
+                where = ", ".join(f"{k}={m[k].iloc[i]}" for k in key)
+                problems.append(f"{a_path}: {col} at {where}: committed {x[i]:.6g}, fresh run {y[i]:.6g}")
+    return problems
+
+
+def check_leaderboard(results: str | Path = "results", data: str | Path | None = None,
+                      scenes: Sequence[str] | None = None, progress: bool = True) -> list[str]:
+    """Regenerate into a temporary folder and list every figure that differs from ``results``."""
+    import tempfile
+
+    names = list(scenes) if scenes else list(LEADERBOARD_SCENES)
+    with tempfile.TemporaryDirectory(prefix="occbench-check-") as tmp:
+        tmp = Path(tmp)
+        leaderboard(tmp / "results", Path(data) if data else tmp / "data", names, progress=progress)
+        return compare_results(Path(results), tmp / "results", names)

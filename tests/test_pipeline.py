@@ -1,0 +1,129 @@
+"""End to end on real components: render → detect → solve → evaluate → report."""
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from benchmark.cli import main
+from benchmark.dataset import open_dataset
+from benchmark.geometry import matrix_from_quat
+
+REQUIRED = ["solver", "led_count", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m", "p90_m",
+            "fail_rate", "n_frames"]
+
+
+def test_run_writes_report_with_required_columns(ci_small_run):
+    report, _ = ci_small_run
+    m = pd.read_csv(report / "metrics.csv")
+    assert set(REQUIRED) <= set(m.columns)
+    assert {"va_ica", "pnp_sqpnp"} <= set(m.solver)
+    assert sorted(m.led_count.unique()) == [4, 9]
+    assert (report / "summary.md").exists() and (report / "rmse_vs_leds.png").exists()
+    # noisy renders, but a well-posed geometry: PnP must land within a few centimetres
+    best = m[(m.solver == "pnp_sqpnp") & (m.led_count == 9)].iloc[0]
+    assert best.fail_rate == 0 and best.rmse_3d_m < 0.05
+
+
+def test_rendered_leds_match_an_independent_opencv_projection(ci_small_run):
+    report, dataset = ci_small_run
+    ds = open_dataset(dataset)
+    gt, _ = ds.truth()
+    det = pd.read_csv(report / "detections.csv")
+    errs, missing = [], 0
+    for fr in ds.frames.itertuples():
+        t = gt[gt.frame_id == fr.frame_id].iloc[0]
+        R_cw = matrix_from_quat([t.qw, t.qx, t.qy, t.qz]).T
+        C = np.array([t.x_m, t.y_m, t.z_m])
+        rvec, _ = cv2.Rodrigues(R_cw)
+        active = [int(i) for i in fr.active_leds.split()]
+        pts = ds.leds.positions[active]
+        uv, _ = cv2.projectPoints(pts, rvec, -R_cw @ C, ds.camera.K, ds.camera.dist)
+        d = det[det.frame_id == fr.frame_id]
+        for i, (u, v) in zip(active, uv[:, 0]):
+            if not (5 < u < ds.camera.width - 5 and 5 < v < ds.camera.height - 5):
+                continue
+            hit = d[d.led_id == i]
+            if hit.empty:
+                missing += 1
+                continue
+            errs.append(np.hypot(hit.u_px.iloc[0] - u, hit.v_px.iloc[0] - v))
+    assert missing == 0
+    assert np.median(errs) <= 0.1, np.median(errs)
+
+
+def test_rerun_resumes_and_reproduces_bytes(ci_small_run, tmp_path):
+    _, dataset = ci_small_run
+    copy = tmp_path / "ds"
+    shutil.copytree(dataset, copy)
+    victim = copy / "images" / "frame_000002.png"
+    original = victim.read_bytes()
+    victim.unlink()
+    assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(copy)]) == 0
+    assert victim.read_bytes() == original          # same seed, same bytes
+    a = json.loads((dataset / "manifest.json").read_text())["files"]
+    b = json.loads((copy / "manifest.json").read_text())["files"]
+    assert a == b
+
+
+def test_evaluate_refuses_an_altered_dataset(ci_small_run, tmp_path, capsys):
+    _, dataset = ci_small_run
+    copy = tmp_path / "ds"
+    shutil.copytree(dataset, copy)
+    with open(copy / "images" / "frame_000001.png", "r+b") as f:
+        f.seek(100)
+        f.write(b"\x00\x01")
+    assert main(["--quiet", "evaluate", str(copy), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "frame_000001.png" in err and "altered" in err and "--resume" in err
+
+
+# --------------------------------------------------------------------------- occbench score
+def _estimates(dataset):
+    ds = open_dataset(dataset)
+    gt, _ = ds.truth()
+    df = gt[["frame_id", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz"]].copy()
+    df["x_m"] += 0.01
+    df["time_ms"] = 1.0
+    return df
+
+
+def test_score_external_csv_like_a_builtin(ci_small_run, tmp_path):
+    _, dataset = ci_small_run
+    est = _estimates(dataset)
+    p = tmp_path / "mine.csv"
+    est.to_csv(p, index=False)
+    assert main(["--quiet", "score", str(dataset), str(p), "--out", str(tmp_path / "r")]) == 0
+    m = pd.read_csv(tmp_path / "r" / "metrics.csv")
+    assert set(m.solver) == {"mine"}
+    np.testing.assert_allclose(m.rmse_x_m, 0.01, atol=1e-9)
+    np.testing.assert_allclose(m.rmse_y_m, 0.0, atol=1e-9)
+    np.testing.assert_allclose(m.rmse_3d_m, 0.01, atol=1e-9)
+
+
+def _bad_cases(est):
+    lines = est.to_csv(index=False).splitlines()
+    cases = {
+        "header": ("frame,x_m,y_m,z_m,qw,qx,qy,qz,time_ms\n" + "\n".join(lines[1:]), "header"),
+        "type": ("\n".join([lines[0], lines[1].replace(lines[1].split(",")[1], "abc", 1)] + lines[2:]), "row 2, column x_m"),
+        "nan": ("\n".join([lines[0], lines[1]] + [lines[2].replace(lines[2].split(",")[2], "nan", 1)] + lines[3:]), "row 3, column y_m"),
+        "duplicate": ("\n".join(lines + [lines[1]]), "appears twice"),
+        "unknown": ("\n".join(lines + ["999," + ",".join(lines[1].split(",")[1:])]), "not a frame"),
+        "missing": ("\n".join(lines[:-1]), "no row for frame_id"),
+    }
+    return cases
+
+
+@pytest.mark.parametrize("case", ["header", "type", "nan", "duplicate", "unknown", "missing"])
+def test_score_rejects_malformed_csv_naming_the_row(ci_small_run, tmp_path, capsys, case):
+    _, dataset = ci_small_run
+    text, expect = _bad_cases(_estimates(dataset))[case]
+    p = tmp_path / "bad.csv"
+    p.write_text(text + "\n")
+    out = tmp_path / "r"
+    assert main(["--quiet", "score", str(dataset), str(p), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0], err
+    assert not out.exists()
