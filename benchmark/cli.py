@@ -202,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(format="occbench: %(levelname)s: %(message)s", level=logging.INFO,
                         stream=sys.stderr)
+    for noisy in ("distributed", "tornado", "bokeh"):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
     from .dataset import DatasetError
     from .scene import SceneError
 

@@ -163,3 +163,60 @@ def frames_of(scene: Scene) -> list[tuple[int, int, int]]:
     counts = scene.leds.led_counts
     n_poses = len(poses(scene)) if scene.poses.type == "grid" else scene.poses.count
     return [(p * len(counts) + j, p, k) for p in range(n_poses) for j, k in enumerate(counts)]
+
+
+# ------------------------------------------------------------------------------ simulated IMU
+# Convention (also in benchmark.records.ImuPrior): ``gravity_c`` is the unit vector of gravity
+# (world −z, towards the floor) in camera coordinates, ``R_wcᵀ (0, 0, −1)``, as an accelerometer at
+# rest reports it (sign flipped: it measures the reaction, "up"); ``yaw_rad`` is the compass heading
+# of the camera's x axis: ``atan2(x_w[1], x_w[0])`` with ``x_w = R_wc (1, 0, 0)`` (the axis projected
+# onto the floor, angle from world x towards world y).  For a phone lying flat (R_wc = Rz(yaw)) it
+# is exactly phone_rotation's yaw.  The two determine R_wc unless the camera's x axis is vertical.
+def imu_from_rotation(R_wc: np.ndarray) -> tuple[np.ndarray, float]:
+    """The noise-free IMU reading (gravity_c, yaw_rad) of a camera with rotation R_wc."""
+    R = np.asarray(R_wc, dtype=float)
+    return -R[2, :].copy(), float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def rotation_from_imu(gravity_c: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """R_wc from an IMU reading (the convention above); ValueError when it does not determine one."""
+    g = np.asarray(gravity_c, dtype=float).reshape(3)
+    n = np.linalg.norm(g)
+    if not (np.all(np.isfinite(g)) and n > 1e-12 and np.isfinite(yaw_rad)):
+        raise ValueError("gravity must be a finite non-zero vector and yaw a finite angle")
+    u = -g / n                                   # world up, in camera coordinates
+    if abs(u[0]) > 1 - 1e-9:
+        raise ValueError("the camera's x axis is vertical: yaw is undefined")
+    # R0: the minimal rotation taking u to e_z; then a turn about world z fixes the heading
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(u, z)
+    s, c = np.linalg.norm(axis), float(u @ z)
+    R0 = np.eye(3) if s < 1e-15 else rotvec_to_matrix(axis / s * np.arctan2(s, c))
+    if s < 1e-15 and c < 0:
+        R0 = rot_x(np.pi)
+    x0 = R0[:, 0]
+    return rot_z(float(yaw_rad) - np.arctan2(x0[1], x0[0])) @ R0
+
+
+def simulate_imu(scene: Scene, pose: Pose, frame_id) -> "ImuPrior":
+    """A phone's noisy gravity and compass reading for one frame, seeded by (scene seed, pose, frame).
+
+    Gravity is tilted by a rotation about a random horizontal (in the camera: perpendicular to
+    gravity) axis, each of its two components N(0, ``imu.tilt_sigma_deg``); the yaw gets
+    N(0, ``imu.yaw_sigma_deg``) and is wrapped to (−π, π].  ``frame_id`` is hashed as text, so 7 and
+    "7" give the same draw.
+    """
+    from .records import ImuPrior
+
+    g_true, yaw = imu_from_rotation(pose.R_wc)
+    st, sy = np.radians(scene.imu.tilt_sigma_deg), np.radians(scene.imu.yaw_sigma_deg)
+    r = rng(scene.seed, "imu", int(pose.pose_id), str(frame_id))
+    a = np.array([1.0, 0.0, 0.0]) if abs(g_true[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(g_true, a)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(g_true, e1)
+    d = r.normal(0.0, st, 2) if st > 0 else np.zeros(2)
+    g = rotvec_to_matrix(d[0] * e1 + d[1] * e2) @ g_true
+    y = yaw + (r.normal(0.0, sy) if sy > 0 else 0.0)
+    y = float(np.angle(np.exp(1j * y)))
+    return ImuPrior(g / np.linalg.norm(g), y, float(st), float(sy))

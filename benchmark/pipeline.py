@@ -101,6 +101,10 @@ def camera_json(scene: Scene) -> dict:
     cam = scene_camera(scene)
     d = cam.to_json()
     d["photometric"] = photometric_calibration(scene.camera, scene.render.scale)
+    # What a photometric solver must know of the lights: their mean output over a frame.
+    mod = scene.leds.modulation
+    d["photometric"]["modulation_mean"] = {"none": 1.0, "frequency": getattr(mod, "duty", 1.0),
+                                           "ook": 0.5}[mod.type]
     d["sensor"] = scene.camera.sensor.model_dump(mode="json")
     return d
 

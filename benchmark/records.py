@@ -54,7 +54,11 @@ class ImuPrior:
     """What a phone's accelerometer and magnetometer report, in the camera frame.
 
     ``gravity_c``: unit vector of gravity (pointing down, towards the floor) in camera
-    coordinates; ``yaw_rad``: heading of the camera's x axis about world z (from the compass).
+    coordinates, ``R_wcᵀ (0, 0, −1)``; ``yaw_rad``: heading of the camera's x axis about world z
+    (from the compass), ``atan2(x_w[1], x_w[0])`` with ``x_w = R_wc (1, 0, 0)``.  A phone flat on
+    the floor looking up with yaw ψ has ``gravity_c = (0, 0, −1)``, ``yaw_rad = ψ``.
+    :func:`benchmark.geometry.rotation_from_imu` inverts it; ``simulate_imu`` draws the noise
+    (``*_sigma_rad``: the per-axis standard deviations it used).
     """
 
     gravity_c: np.ndarray
@@ -73,8 +77,9 @@ class Observation:
     leds: LedMap
     imu: ImuPrior | None = None
     load_image: Callable[[], np.ndarray] | None = field(default=None, repr=False)
-    # Photometric calibration for flux-based solvers: DN per (W m⁻² sr⁻¹ · m² of LED area) at the
-    # optical axis, i.e. the camera used as a photometer.  None where unknown.
+    # Photometric calibration for flux-based solvers (the camera used as a photometer), as written by
+    # benchmark.sensor.photometric_calibration; solvers.rss documents the keys it reads
+    # (flux_per_intensity; optional modulation_mean, distortion_area_exponent).  None where unknown.
     photometric: Mapping[str, float] | None = None
 
     @property

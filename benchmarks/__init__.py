@@ -1,0 +1,1 @@
+"""Performance harnesses (not tests): throughput and latency, printed as ratios."""

@@ -1,0 +1,345 @@
+"""Pieces every built-in solver shares: input checks, pose checks, the 3-LED root rule, LM in pixels.
+
+Input preparation (:func:`prepare`)
+    Detections whose id is −1 or not on the LED map, or whose pixel is not finite, are dropped and
+    listed in ``info['dropped']``; a solver that then has fewer LEDs than it needs fails with a
+    reason that says so.  LEDs whose world points are collinear (or coincident) fail: the camera
+    could then be anywhere on a circle about the line.
+
+Pose checks (:func:`check_pose`)
+    An estimate is returned only when it is physically possible and explains the bearings: the
+    camera is below every LED it uses (the LEDs face down), every LED is in front of it, and the
+    bearings' RMS angular residual is within the solver's tolerance.  "All LEDs behind the camera"
+    (the projections of points with negative depth, which a pinhole maps to ordinary pixels) fails
+    here: view angles cannot tell such a frame from a real one, but no proper rotation maps the
+    bearings onto the LED directions.
+
+The 3-LED ambiguity (:func:`three_led_candidates`, :func:`choose_root`)
+    Three bearings to three known points have up to four poses (P3P; Lambda Twist via poselib), and
+    every view-angle or distance formulation has the same zeros, plus their mirror images above the
+    LED plane.  Every bearings-only built-in takes the same candidates (the P3P roots, plus the local
+    minima of the view-angle cost, which survive where noise turns a root near the danger cylinder
+    complex) and applies the same rule:
+
+    1. keep candidates that are finite, below the LEDs, with every LED in front, and inside the
+       solver's search box when it has one (this removes the mirror images);
+    2. if one remains, it is returned (``root_rule = 'unique'``);
+    3. else, when the solver uses the IMU and ``obs.imu`` is present: the root whose gravity
+       ``R_wcᵀ (0, 0, −1)`` is closest to the IMU's (``'imu-gravity'``);
+    4. else the root whose optical axis is closest to the world's up (``'most-upright'``): a
+       phone that sees ceiling LEDs is held looking up, and the false P3P roots are strongly
+       tilted.  ``info['root_margin_deg']`` says how clear the choice was.
+
+    ``info`` then carries ``roots`` (the number of candidates), ``root_rule``, ``root_candidates``
+    (their positions) and ``root_chosen`` (the index).
+
+Refinement in pixels (:func:`refine_pose_pixels`)
+    Levenberg–Marquardt on the distorted-pixel reprojection error through the real camera model
+    (analytic Jacobian, :meth:`Camera.pose_jacobian`).  With isotropic Gaussian centroid noise this
+    is the maximum-likelihood pose; refining on undistorted normalised points (K = I) instead would
+    weight x and y by 1/fx² and 1/fy² (the paper's camera has fx = 500, fy = 1000) and is not.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+import poselib
+
+from benchmark.camera import Camera, world_to_camera
+from benchmark.geometry import rotvec_to_matrix
+from benchmark.records import Estimate, ImuPrior, Observation
+from benchmark.scene import rng
+
+#: second / first singular value of the centred LED points below which they count as collinear
+MIN_SPREAD = 1e-2
+
+
+class Degenerate(Exception):
+    """The input cannot determine the pose; ``str()`` is the reason."""
+
+
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """The usable detections of one frame, in the solvers' terms."""
+
+    ids: np.ndarray          # (n,) LED ids
+    uv: np.ndarray           # (n, 2) distorted pixels
+    xn: np.ndarray           # (n, 2) undistorted normalised image points (K = I)
+    bearings: np.ndarray     # (n, 3) unit bearings, camera frame
+    X: np.ndarray            # (n, 3) LED world positions
+    index: np.ndarray        # (n,) row of each in obs.detections
+    info: dict = field(default_factory=dict)   # 'dropped', 'duplicate_ids'
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def take(self, k: np.ndarray) -> "Prepared":
+        return Prepared(self.ids[k], self.uv[k], self.xn[k], self.bearings[k], self.X[k], self.index[k],
+                        dict(self.info))
+
+
+def prepare(obs: Observation, min_leds: int, *, solver: str, check_collinear: bool = True) -> Prepared:
+    """Usable detections of ``obs`` (see the module docstring); raises :class:`Degenerate`."""
+    det = obs.detections
+    n0 = len(det)
+    if n0 == 0:
+        raise Degenerate("no LEDs detected")
+    ids = np.asarray(det.led_id, dtype=int)
+    uv = np.column_stack([np.asarray(det.u, dtype=float), np.asarray(det.v, dtype=float)])
+    X = obs.leds.lookup(ids)
+    dropped: dict[str, list[int]] = {}
+    unknown = (ids < 0) | ~np.all(np.isfinite(X), axis=1)
+    if unknown.any():
+        dropped["id not on the LED map"] = ids[unknown].tolist()
+    bad_px = ~np.all(np.isfinite(uv), axis=1) & ~unknown
+    if bad_px.any():
+        dropped["pixel not finite"] = ids[bad_px].tolist()
+    keep = ~(unknown | bad_px)
+    xn = np.full((n0, 2), np.nan)
+    if keep.any():
+        xn[keep] = obs.camera.undistort_normalized(uv[keep])
+        # Newton must have converged onto the lens model's invertible zone
+        back = obs.camera.distort(xn[keep])
+        K = obs.camera.K
+        target_y = (uv[keep, 1] - K[1, 2]) / K[1, 1]
+        target_x = (uv[keep, 0] - K[0, 2] - K[0, 1] * target_y) / K[0, 0]
+        err = np.hypot(back[:, 0] - target_x, back[:, 1] - target_y)
+        r2 = (xn[keep] ** 2).sum(1)
+        lost = ~np.isfinite(err) | (err > 1e-9) | (r2 >= obs.camera._valid_radius2)
+        if lost.any():
+            kk = np.nonzero(keep)[0][lost]
+            dropped["pixel outside the lens model's invertible zone"] = ids[kk].tolist()
+            keep[kk] = False
+    idx = np.nonzero(keep)[0]
+    info: dict[str, Any] = {}
+    if dropped:
+        info["dropped"] = dropped
+    uniq, counts = np.unique(ids[idx], return_counts=True)
+    if np.any(counts > 1):
+        info["duplicate_ids"] = uniq[counts > 1].tolist()
+    n = len(idx)
+    if n < min_leds:
+        why = "; ".join(f"{k}: {v}" for k, v in dropped.items())
+        raise Degenerate(f"{n} usable LED{'s' if n != 1 else ''} of {n0} detected; {solver} needs "
+                         f"at least {min_leds}" + (f" (dropped — {why})" if why else ""))
+    Xk = X[idx]
+    if check_collinear and n >= 2:
+        collinear_reason(Xk)
+    b = np.column_stack([xn[idx], np.ones(n)])
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    return Prepared(ids[idx], uv[idx], xn[idx], b, Xk, idx, info)
+
+
+def collinear_reason(X: np.ndarray) -> None:
+    """Raise :class:`Degenerate` when the points are coincident or on one line."""
+    c = X - X.mean(0)
+    s = np.linalg.svd(c, compute_uv=False)
+    if s[0] < 1e-9:
+        raise Degenerate("the LEDs' world positions coincide")
+    if len(s) < 2 or s[1] / s[0] < MIN_SPREAD:
+        raise Degenerate(f"the {len(X)} LEDs are collinear (spread ratio {s[1] / s[0] if len(s) > 1 else 0:.1e} "
+                         f"< {MIN_SPREAD:g}): the camera could be anywhere on a circle about their line")
+
+
+def fail(reason: str, prep: Prepared | None = None, **info: Any) -> Estimate:
+    extra = dict(prep.info) if prep is not None else {}
+    return Estimate.fail(reason, **extra, **info)
+
+
+# ------------------------------------------------------------------------------------ rotations
+def kabsch(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The proper rotation R minimising Σ |B_i − R A_i|² (rows are vectors)."""
+    M = B.T @ A
+    U, _, Vt = np.linalg.svd(M)
+    d = np.sign(np.linalg.det(U @ Vt)) or 1.0
+    return U @ np.diag([1.0, 1.0, d]) @ Vt
+
+
+def rotation_from_position(C: np.ndarray, bearings: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """R_wc that best maps the camera-frame bearings onto the world directions from C to the LEDs."""
+    W = X - C
+    W = W / np.linalg.norm(W, axis=1, keepdims=True)
+    return kabsch(bearings, W)
+
+
+def bearing_rms(C: np.ndarray, R_wc: np.ndarray, bearings: np.ndarray, X: np.ndarray) -> float:
+    """RMS angle (rad) between the measured bearings and those the pose predicts."""
+    P = world_to_camera(X, R_wc, C)
+    P = P / np.linalg.norm(P, axis=1, keepdims=True)
+    ang = np.arctan2(np.linalg.norm(np.cross(P, bearings), axis=1), (P * bearings).sum(1))
+    return float(np.sqrt(np.mean(ang ** 2)))
+
+
+def angle_tolerance(camera: Camera, max_rms_px: float) -> float:
+    """A pixel tolerance as an angle: divided by the geometric-mean focal length."""
+    return float(max_rms_px / np.sqrt(camera.fx * camera.fy))
+
+
+def check_pose(C: np.ndarray, R_wc: np.ndarray | None, bearings: np.ndarray, X: np.ndarray,
+               tol_rad: float | None) -> str | None:
+    """The reason the pose is impossible or does not explain the bearings, or None when it is fine."""
+    C = np.asarray(C, dtype=float)
+    if C.shape != (3,) or not np.all(np.isfinite(C)):
+        return "the estimate is not a finite position"
+    zmin = float(np.min(X[:, 2]))
+    if not C[2] < zmin:
+        return (f"the estimate ({C[2]:.3f} m) is not below the LEDs ({zmin:.3f} m); LEDs face down, "
+                "so no camera there sees them")
+    if R_wc is None:
+        return None
+    if not np.all(np.isfinite(R_wc)):
+        return "the rotation is not finite"
+    depth = world_to_camera(X, R_wc, C)[:, 2]
+    if np.any(depth <= 0):
+        return (f"{int(np.sum(depth <= 0))} of {len(X)} LEDs would be behind the camera: "
+                "no proper rotation maps the bearings onto the LED directions")
+    if tol_rad is not None:
+        rms = bearing_rms(C, R_wc, bearings, X)
+        if rms > tol_rad:
+            return (f"the bearings' RMS residual {np.degrees(rms):.3g} deg exceeds the tolerance "
+                    f"{np.degrees(tol_rad):.3g} deg (inconsistent input: mislabelled LEDs, LEDs behind "
+                    "the camera, or a wrong root)")
+    return None
+
+
+# ------------------------------------------------------------------------------- 3 LEDs: roots
+def three_led_roots(bearings: np.ndarray, X: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """All P3P poses (C, R_wc) of three bearings to three world points (Lambda Twist, poselib)."""
+    m = X.mean(0)
+    out = []
+    for p in poselib.p3p(np.ascontiguousarray(bearings[:3]), np.ascontiguousarray(X[:3] - m)):
+        R_cw = np.asarray(p.R)
+        C = np.asarray(p.center()) + m
+        if np.all(np.isfinite(C)) and np.all(np.isfinite(R_cw)):
+            out.append((C, R_cw.T.copy()))
+    return out
+
+
+def three_led_candidates(bearings: np.ndarray, X: np.ndarray, tol_rad: float,
+                         extra: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Candidate poses for exactly 3 LEDs: the P3P roots, ``extra``, and the local minima of the
+    view-angle cost reached by LM from points below the LEDs (with noise, a root near the danger
+    cylinder can turn complex and vanish from P3P; the cost then still has a minimum there).  Minima
+    whose bearing residual exceeds ``tol_rad`` are left out."""
+    from .view_angle import lm_polish, measured_view_angles     # (view_angle imports this module)
+
+    cands = three_led_roots(bearings, X) + list(extra)
+    meas = measured_view_angles(bearings)
+    zmin = float(X[:, 2].min())
+    cxy = X[:, :2].mean(0)
+    for depth in (0.5, 1.5, 3.0):
+        C, _, _ = lm_polish(np.array([cxy[0], cxy[1], zmin - depth]), X, meas, 50)
+        if not (np.all(np.isfinite(C)) and C[2] < zmin):
+            continue
+        R = rotation_from_position(C, bearings, X)
+        if bearing_rms(C, R, bearings, X) <= tol_rad:
+            cands.append((C, R))
+    return cands
+
+
+def in_box(C: np.ndarray, box: np.ndarray | None, tol: float = 1e-9) -> bool:
+    return box is None or bool(np.all(C >= box[:, 0] - tol) and np.all(C <= box[:, 1] + tol))
+
+
+def choose_root(cands: Sequence[tuple[np.ndarray, np.ndarray]], X: np.ndarray, *,
+                imu: ImuPrior | None = None, box: np.ndarray | None = None,
+                dedupe_m: float = 1e-6) -> tuple[int | None, dict]:
+    """The 3-LED rule of the module docstring.  Returns (index into cands or None, info)."""
+    zmin = float(np.min(X[:, 2]))
+    valid: list[int] = []
+    for k, (C, R) in enumerate(cands):
+        if not (np.all(np.isfinite(C)) and C[2] < zmin and in_box(C, box)):
+            continue
+        if R is not None and np.any(world_to_camera(X, R, C)[:, 2] <= 0):
+            continue
+        if any(np.linalg.norm(C - cands[j][0]) < dedupe_m for j in valid):
+            continue
+        valid.append(k)
+    info: dict[str, Any] = {"roots": len(valid),
+                            "root_candidates": [np.round(cands[k][0], 6).tolist() for k in valid]}
+    if not valid:
+        info["root_rule"] = "none"
+        return None, info
+    if len(valid) == 1:
+        info.update(root_rule="unique", root_chosen=0)
+        return valid[0], info
+    if imu is not None:
+        g = np.asarray(imu.gravity_c, dtype=float)
+        g = g / np.linalg.norm(g)
+        score = np.array([np.degrees(np.arccos(np.clip(cands[k][1].T @ np.array([0, 0, -1.0]) @ g, -1, 1)))
+                          for k in valid])
+        info["root_rule"] = "imu-gravity"
+        info["root_gravity_error_deg"] = np.round(score, 3).tolist()
+    else:
+        score = np.array([np.degrees(np.arccos(np.clip(cands[k][1][2, 2], -1, 1))) for k in valid])
+        info["root_rule"] = "most-upright"
+        info["root_tilt_deg"] = np.round(score, 3).tolist()
+    order = np.argsort(score)
+    info["root_chosen"] = int(order[0])
+    info["root_margin_deg"] = float(score[order[1]] - score[order[0]])
+    return valid[int(order[0])], info
+
+
+# ------------------------------------------------------------------------------ pixel-space LM
+def refine_pose_pixels(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.ndarray, C: np.ndarray,
+                       max_iter: int = 50) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """LM on the distorted-pixel reprojection error.  Returns (R_wc, C, rms_px, iterations)."""
+    R = np.asarray(R_wc, dtype=float).copy()
+    C = np.asarray(C, dtype=float).copy()
+
+    def residual(R, C):
+        Xc = world_to_camera(X, R, C)
+        if np.any(Xc[:, 2] <= 1e-9):
+            return None
+        return (camera.project_cam(Xc) - uv).ravel()
+
+    r = residual(R, C)
+    if r is None:
+        return R, C, float("inf"), 0
+    cost = float(r @ r)
+    lam = 1e-4
+    it = 0
+    for it in range(1, max_iter + 1):
+        J = camera.pose_jacobian(X, R, C).reshape(-1, 6)
+        H = J.T @ J
+        g = J.T @ r
+        D = np.diag(np.maximum(np.diag(H), 1e-12))
+        accepted = converged = False
+        for _ in range(12):
+            try:
+                step = np.linalg.solve(H + lam * D, -g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            # decrease of |r|² that the linear model predicts; nothing left to gain: converged
+            pred = -(2 * g @ step + step @ H @ step)
+            if not pred > 1e-14 * cost + 1e-300:
+                converged = True
+                break
+            Rn = R @ rotvec_to_matrix(step[:3])
+            Cn = C + step[3:]
+            rn = residual(Rn, Cn)
+            if rn is not None and float(rn @ rn) < cost:
+                R, C, r, cost = Rn, Cn, rn, float(rn @ rn)
+                lam = max(lam * 0.1, 1e-12)
+                accepted = True
+                break
+            lam *= 10
+        if converged or not accepted or np.linalg.norm(step) < 1e-13:
+            break
+    # re-orthonormalise (products of many small rotations drift at the 1e-16 level)
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt
+    return R, C, float(np.sqrt(cost / len(X))), it
+
+
+def frame_rng(seed: int, solver: str, frame_id: Any) -> np.random.Generator:
+    """The solver's random stream for one frame: hashed from (seed, solver name, frame id)."""
+    return rng(int(seed), "solver", solver, str(frame_id))
+
+
+def estimate(C: np.ndarray, R_wc: np.ndarray | None, prep: Prepared, **info: Any) -> Estimate:
+    return Estimate(np.asarray(C, dtype=float).copy(), None if R_wc is None else np.asarray(R_wc, float).copy(),
+                    True, {"reason": "", "n_leds": len(prep), **prep.info, **info})
