@@ -1,0 +1,649 @@
+"""LED blobs in an image: segmentation, stripe-robust subpixel centroids, ids (oracle or decoded).
+
+Pipeline (:func:`detect`):
+
+1. **Background and threshold.**  The image (grey; colour is converted with Rec. 601 weights) minus
+   its black level; the background level and noise σ from the median and the MAD.  A pixel is "lit"
+   above ``T = background + max(6 σ, 8 % of (peak − background))``; a blob must also reach
+   ``background + 2 (T − background)`` somewhere (noise that just crosses T does not).
+2. **Connected components** (OpenCV, 8-connected) and **stripe merging**: a rolling shutter cuts a
+   modulated LED into bands, so pieces whose extents overlap across the stripes and whose gap along
+   them is shorter than the disk itself (and than the longest dark stripe the LED map's lowest
+   frequency can make) are merged, greedily, closest first, as long as the union stays disk-sized.
+3. **Stripe axis** per blob: the gradient energy along rows against along columns of its interior
+   (a blob with stripes across rows varies from row to row, not along a row); blobs that cannot tell
+   take the image's majority.
+4. **Centroid.**  The disk model: an ellipse with anti-aliased edges (coverage ``clip(½ − d, 0, 1)``,
+   d the signed distance to the boundary) times a free gain **per line** (row or column across the
+   stripes), fitted by least squares to the background-subtracted pixels.  The per-line gains take
+   whatever the modulation did to each line, so the centre comes from the shape of the lit disk,
+   not from the stripe-weighted intensity; saturated pixels count only as "at least saturation".
+   When the blob has no stripes, the centroid is the background-subtracted intensity-weighted one
+   (over the blob dilated by two pixels, so that the anti-aliased rim counts).
+5. **Ids.**  ``oracle``: each blob to the nearest expected (projected ground-truth) centre within a
+   gate, one blob per LED (Hungarian assignment), the rest −1.  ``decoded``: the per-line gains are
+   the blob's line profile; :func:`benchmark.occ.decode_frequency` (or ``decode_ook``) turns it into an
+   id with a confidence; an id claimed by two blobs goes to the more confident one.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares, linear_sum_assignment
+
+from .camera import Camera
+from .geometry import LedMap
+from .occ import decode_frequency, decode_ook
+from .records import Detections
+
+K_SIGMA = 6.0
+REL_THRESHOLD = 0.08
+MIN_AREA = 3
+MAX_COMPONENTS = 4000
+FIT_MAX_PIXELS = 30000       # larger blobs are fitted on a band around the edge only
+STRIPE_MIN_VARIATION = 0.05  # line-gain variation (relative) above which a blob counts as striped
+_DEBUG: list | None = None   # set to a list to collect per-blob internals (development aid)
+
+
+@dataclass
+class Blob:
+    x0: int
+    y0: int
+    mask: np.ndarray           # (h, w) bool: lit pixels of the merged blob (bbox-local)
+    pieces: int
+
+
+# ------------------------------------------------------------------------------------ helpers
+def to_gray(image: np.ndarray) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3:
+        if img.shape[2] == 1:
+            img = img[..., 0]
+        else:
+            img = img[..., :3].astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+    if img.ndim != 2:
+        raise ValueError(f"an image must be (H, W) or (H, W, 3), got shape {np.shape(image)}")
+    return img.astype(np.float32, copy=False)
+
+
+def background_noise(img: np.ndarray) -> tuple[float, float]:
+    """Robust background level and noise σ (median, 1.4826·MAD), from a subsample of big images."""
+    step = max(1, int(math.sqrt(img.size / 2e6)))
+    s = img[::step, ::step].ravel().astype(np.float64)
+    med = float(np.median(s))
+    mad = float(np.median(np.abs(s - med)))
+    sigma = 1.4826 * mad
+    if sigma == 0.0:
+        # over half the pixels sit exactly at the background (noiseless, or quantised with little
+        # noise): the spread of the values next to it
+        near = s[np.abs(s - med) <= 3.0]
+        sigma = float(np.std(near)) if near.size else 0.0
+    return med, sigma
+
+
+def _default_saturation(img: np.ndarray) -> float | None:
+    if img.dtype == np.uint8:
+        return 255.0
+    top = float(img.max()) if img.size else 0.0
+    if top <= 0:
+        return None
+    # an image clipped at its top value: many pixels sit exactly there, at (almost) 2^k − 1
+    n_top = int(np.count_nonzero(img == img.max()))
+    full = 2 ** math.ceil(math.log2(top + 1)) - 1
+    return top if (n_top >= 3 and top >= 0.9 * full and np.issubdtype(img.dtype, np.integer)) else None
+
+
+# ----------------------------------------------------------------------------- segmentation
+def _merge_pieces(stats: np.ndarray, aspect: float, max_gap_lines: float | None) -> list[list[int]]:
+    """Greedy merge of component bboxes (x, y, w, h) split by stripes (see the module docstring)."""
+    n = len(stats)
+    groups = [[i] for i in range(n)]
+    box = stats[:, :4].astype(float).copy()          # x, y, w, h
+    area = stats[:, 4].astype(float).copy()
+    alive = np.ones(n, bool)
+    while True:
+        idx = np.nonzero(alive)[0]
+        if len(idx) < 2:
+            break
+        b = box[idx]
+        x0, y0, w, h = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+        x1, y1 = x0 + w, y0 + h
+        ov_x = np.minimum(x1[:, None], x1[None]) - np.maximum(x0[:, None], x0[None])
+        ov_y = np.minimum(y1[:, None], y1[None]) - np.maximum(y0[:, None], y0[None])
+        gap_y = -ov_y
+        gap_x = -ov_x
+        mw = np.minimum(w[:, None], w[None])
+        mh = np.minimum(h[:, None], h[None])
+        Wmax = np.maximum(w[:, None], w[None])
+        Hmax = np.maximum(h[:, None], h[None])
+        ux = np.maximum(x1[:, None], x1[None]) - np.minimum(x0[:, None], x0[None])
+        uy = np.maximum(y1[:, None], y1[None]) - np.minimum(y0[:, None], y0[None])
+        lim = np.inf if max_gap_lines is None else max_gap_lines + 1
+        # stripes across rows: pieces stacked vertically, sharing columns
+        rows = ((ov_x >= 0.5 * mw) & (gap_y <= np.minimum(1.2 * aspect * Wmax + 2, lim))
+                & (uy <= 1.3 * aspect * Wmax + 3))
+        cols = ((ov_y >= 0.5 * mh) & (gap_x <= np.minimum(1.2 / aspect * Hmax + 2, lim))
+                & (ux <= 1.3 / aspect * Hmax + 3))
+        # the lit pieces of a striped disk fill a fair part of their union's box
+        fill = (area[idx][:, None] + area[idx][None]) / np.maximum(ux * uy, 1.0)
+        ok = (rows | cols) & (fill >= 0.1)
+        np.fill_diagonal(ok, False)
+        if not ok.any():
+            break
+        gap = np.where(ok, np.minimum(np.where(rows, gap_y, np.inf), np.where(cols, gap_x, np.inf)), np.inf)
+        i, j = np.unravel_index(int(np.argmin(gap)), gap.shape)
+        a, c = idx[i], idx[j]
+        nx0 = min(box[a, 0], box[c, 0])
+        ny0 = min(box[a, 1], box[c, 1])
+        nx1 = max(box[a, 0] + box[a, 2], box[c, 0] + box[c, 2])
+        ny1 = max(box[a, 1] + box[a, 3], box[c, 1] + box[c, 3])
+        box[a] = (nx0, ny0, nx1 - nx0, ny1 - ny0)
+        area[a] += area[c]
+        groups[a] += groups[c]
+        groups[c] = []
+        alive[c] = False
+    return [g for g, al in zip(groups, alive) if al and g]
+
+
+def segment(img: np.ndarray, threshold: float, aspect: float = 1.0,
+            max_gap_lines: float | None = None, peak_min: float | None = None) -> list[Blob]:
+    """Lit pixels → connected components → merged blobs (bbox-local masks); a blob whose brightest
+    pixel stays below ``peak_min`` is noise that crossed the threshold, and is dropped."""
+    mask = (img > threshold).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return []
+    stats = stats[1:]
+    comp = np.arange(1, n)
+    big = stats[:, 4] >= MIN_AREA          # specks of noise take no part (and cannot snowball)
+    if peak_min is not None and big.any():
+        from scipy import ndimage
+        peaks = np.asarray(ndimage.maximum(img, labels, comp[big]))
+        keep = np.zeros(len(comp), bool)
+        keep[np.nonzero(big)[0][peaks >= peak_min]] = True
+        # faint pieces survive only next to a bright one (a dim stripe band, a cap of its disk)
+        fi, bi = np.nonzero(big & ~keep)[0], np.nonzero(keep)[0]
+        if len(fi) and len(bi):
+            f, b = stats[fi].astype(float), stats[bi].astype(float)
+            gx = np.maximum(0, np.maximum(f[:, None, 0] - (b[None, :, 0] + b[None, :, 2]),
+                                          b[None, :, 0] - (f[:, None, 0] + f[:, None, 2])))
+            gy = np.maximum(0, np.maximum(f[:, None, 1] - (b[None, :, 1] + b[None, :, 3]),
+                                          b[None, :, 1] - (f[:, None, 1] + f[:, None, 3])))
+            reach = np.maximum(b[None, :, 2], b[None, :, 3]) * max(aspect, 1 / aspect) + 2
+            near = ((gx <= reach) & (gy <= reach)).any(axis=1)
+            keep[fi[near]] = True
+        big = keep
+    stats, comp = stats[big], comp[big]
+    if not len(stats):
+        return []
+    if len(stats) > MAX_COMPONENTS:
+        keep = np.argsort(-stats[:, 4])[:MAX_COMPONENTS]
+        stats, comp = stats[keep], comp[keep]
+    groups = _merge_pieces(stats, aspect, max_gap_lines)
+    blobs = []
+    for g in groups:
+        st = stats[g]
+        area = int(st[:, 4].sum())
+        if area < MIN_AREA:
+            continue
+        x0, y0 = int(st[:, 0].min()), int(st[:, 1].min())
+        x1 = int((st[:, 0] + st[:, 2]).max())
+        y1 = int((st[:, 1] + st[:, 3]).max())
+        sub = labels[y0:y1, x0:x1]
+        m = np.isin(sub, comp[g])
+        if peak_min is not None and float(img[y0:y1, x0:x1][m].max()) < peak_min:
+            continue
+        blobs.append(Blob(x0, y0, m, len(g)))
+    return blobs
+
+
+# ----------------------------------------------------------------------------- disk model fit
+def _coverage(p, xs, ys):
+    u0, v0, la, lb, phi = p
+    a, b = math.exp(la), math.exp(lb)
+    c, s = math.cos(phi), math.sin(phi)
+    dx, dy = xs - u0, ys - v0
+    xr = c * dx + s * dy
+    yr = -s * dx + c * dy
+    qa, qb = xr / a, yr / b
+    rho = np.sqrt(qa * qa + qb * qb) + 1e-12
+    grad = np.sqrt((xr / (a * a)) ** 2 + (yr / (b * b)) ** 2) / rho + 1e-12
+    d = (rho - 1.0) / grad
+    return np.clip(0.5 - d, 0.0, 1.0)
+
+
+@dataclass
+class DiskFit:
+    u: float
+    v: float
+    a: float
+    b: float
+    phi: float
+    gains: np.ndarray          # per line of the bbox (lines along ``axis``)
+    chord: np.ndarray          # Σ coverage per line (pixels)
+    cost: float                # normalised residual
+    ok: bool
+
+
+def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: tuple,
+             aspect: float, band_mask: np.ndarray | None = None) -> DiskFit:
+    """Fit the lit-disk model (ellipse × per-line gain) to a background-subtracted bbox image.
+
+    ``axis`` 0: lines are rows (stripes across rows); 1: lines are columns.  ``init`` is
+    (u, v, a, b, phi) in bbox pixels.  Returns bbox-local results.
+    """
+    h, w = I.shape
+    if band_mask is None:
+        ys, xs = np.mgrid[0:h, 0:w]
+        ys, xs = ys.ravel().astype(float), xs.ravel().astype(float)
+        vals, sats = I.ravel().astype(float), sat.ravel()
+    else:
+        ys, xs = np.nonzero(band_mask)
+        ys, xs = ys.astype(float), xs.astype(float)
+        vals, sats = I[band_mask].astype(float), sat[band_mask]
+    line = (ys if axis == 0 else xs).astype(np.int64)
+    n_lines = h if axis == 0 else w
+    unsat = ~sats
+    peak = float(np.max(vals)) if vals.size else 1.0
+    scale = max(peak, 1e-30)
+    v = vals / scale
+    satl = sat_level / scale
+    log_aspect = math.log(aspect)
+    prior_w = 0.05
+
+    # lines with saturated pixels are the LED's fully-on lines: one shared (unknown) gain G for
+    # them all, which the unsaturated rim pixels of every such line pin down together
+    sat_line = np.bincount(line, weights=sats.astype(float), minlength=n_lines) > 0
+    has_sat = bool(sat_line.any()) and np.isfinite(satl)
+
+    def gains_of(cov, G):
+        num = np.bincount(line, weights=np.where(unsat, v * cov, 0.0), minlength=n_lines)
+        den = np.bincount(line, weights=np.where(unsat, cov * cov, 0.0), minlength=n_lines)
+        g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
+        if has_sat:
+            g = np.where(sat_line, G, g)
+        return np.maximum(g, 0.0)
+
+    def resid(p):
+        cov = _coverage(p[:5], xs, ys)
+        g = gains_of(cov, math.exp(p[5]) if has_sat else 0.0)
+        pred = g[line] * cov
+        r = np.where(unsat, v - pred, np.minimum(pred - satl, 0.0))
+        # a weak prior for nearly degenerate blobs: the axis ratio of a fronto-parallel disk (fy/fx)
+        want = log_aspect if abs(math.cos(p[4])) >= abs(math.sin(p[4])) else -log_aspect
+        return np.concatenate([r, [prior_w * ((p[3] - p[2]) - want)]])
+
+    u, vv, a, b, phi = init
+    p0 = [u, vv, math.log(max(a, 0.5)), math.log(max(b, 0.5)), phi]
+    xs_ = [1, 1, 0.1, 0.1, 0.1]
+    if has_sat:
+        p0.append(math.log(1.5 * satl))
+        xs_.append(0.1)
+    p0 = np.array(p0, dtype=float)
+    try:
+        sol = least_squares(resid, p0, method="trf", x_scale=np.array(xs_),
+                            diff_step=1e-4, max_nfev=200, ftol=1e-7, xtol=1e-7)
+        p = sol.x
+        ok = bool(sol.status >= 0)       # 0: evaluation budget spent; the sanity check decides
+    except Exception:
+        p, ok = p0, False
+    # final gains on the whole bbox (also for lines outside the band)
+    ysf, xsf = np.mgrid[0:h, 0:w]
+    covf = _coverage(p[:5], xsf.ravel().astype(float), ysf.ravel().astype(float))
+    linef = (ysf if axis == 0 else xsf).ravel()
+    unsf = ~sat.ravel()
+    vf = I.ravel().astype(float) / scale
+    num = np.bincount(linef, weights=np.where(unsf, vf * covf, 0.0), minlength=n_lines)
+    den = np.bincount(linef, weights=np.where(unsf, covf * covf, 0.0), minlength=n_lines)
+    chord = np.bincount(linef, weights=covf, minlength=n_lines)
+    satl_line = np.bincount(linef, weights=(~unsf & (covf > 0.5)).astype(float), minlength=n_lines) > 0
+    g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
+    g = np.where(satl_line, np.maximum(g, satl), g)
+    g = np.minimum(np.maximum(g, 0.0), satl if np.isfinite(satl) else np.inf) * scale
+    r = resid(p)
+    cost = float(np.sqrt(np.mean(r * r))) if r.size else float("inf")
+    a, b = math.exp(p[2]), math.exp(p[3])
+    good = ok and np.all(np.isfinite(p)) and -2 < p[0] < w + 1 and -2 < p[1] < h + 1 and a < 2 * max(h, w) and b < 2 * max(h, w)
+    return DiskFit(float(p[0]), float(p[1]), a, b, float(p[4]), g, chord, cost, bool(good))
+
+
+def _ellipse_init(mask: np.ndarray) -> tuple:
+    """(u, v, a, b, phi) from the second moments of the blob's filled convex hull."""
+    pts = cv2.findNonZero(mask.astype(np.uint8))
+    hull = cv2.convexHull(pts)
+    filled = np.zeros(mask.shape, np.uint8)
+    cv2.fillConvexPoly(filled, hull, 1)
+    filled |= mask.astype(np.uint8)
+    m = cv2.moments(filled, binaryImage=True)
+    if m["m00"] <= 0:
+        ys, xs = np.nonzero(mask)
+        return float(xs.mean()), float(ys.mean()), 1.0, 1.0, 0.0
+    u, v = m["m10"] / m["m00"], m["m01"] / m["m00"]
+    c = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m["m00"]
+    ev, evec = np.linalg.eigh(c)
+    ev = np.maximum(ev, 1 / 12)
+    # moments of a uniform ellipse: variance = (semi-axis)² / 4 (+ pixel-size term)
+    b_, a_ = 2 * np.sqrt(np.maximum(ev - 1 / 12, 1e-3) + 1 / 12)
+    phi = math.atan2(evec[1, 1], evec[0, 1])
+    return u, v, float(a_) + 0.5, float(b_) + 0.5, phi
+
+
+def _stripe_axis(I: np.ndarray, region: np.ndarray, sigma: float, peak: float) -> tuple[int | None, float]:
+    """0 (stripes across rows), 1 (across columns) or None; and the anisotropy in [−1, 1]."""
+    r = region
+    dy = np.diff(I, axis=0)
+    my = r[1:] & r[:-1]
+    dx = np.diff(I, axis=1)
+    mx = r[:, 1:] & r[:, :-1]
+    if my.sum() < 2 or mx.sum() < 2:
+        return None, 0.0
+    ey = float(np.mean(dy[my] ** 2))
+    ex = float(np.mean(dx[mx] ** 2))
+    an = (ey - ex) / max(ey + ex, 1e-30)
+    strong = abs(ey - ex) > 4 * sigma ** 2 + (0.03 * peak) ** 2
+    if strong and abs(an) > 0.3:
+        return (0 if an > 0 else 1), an
+    return None, an
+
+
+def _line_weights(chord: np.ndarray) -> np.ndarray:
+    """Decoding weight of each line: its chord length, dropping the disk's rim lines (chord below
+    a third of the widest, where anti-aliasing, gamma and blooming distort the lit level)."""
+    c = np.asarray(chord, dtype=float)
+    top = float(c.max()) if c.size else 0.0
+    return np.where((c >= 1.0) & (c >= top / 3.0), c, 0.0)
+
+
+# ------------------------------------------------------------------------------------- detect
+def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: float = 0.0,
+           saturation_dn: float | None = None, mode: str = "oracle",
+           expected: dict[int, tuple[float, float]] | None = None, row_time_s: float | None = None,
+           modulation=None, gate_px: float | None = None) -> Detections:
+    """LED blobs in one image → :class:`Detections` (see the module docstring).
+
+    ``image_dn``: (H, W) or (H, W, 3) in DN (raw, PNG or JPEG values).  ``black_level``: DN of no
+    light.  ``saturation_dn``: DN at and above which a pixel is clipped (default: 255 for 8-bit,
+    the top value of an integer image that is visibly clipped there, else none).
+    ``mode``: ``oracle`` (ids from ``expected``: {led_id: (u, v)} projected centres) or ``decoded``
+    (ids from the light: frequency ids from ``leds.frequency_hz``, or OOK packets when
+    ``modulation`` is a :class:`benchmark.scene.ModOok`).  ``row_time_s``: time between lines
+    (default ``camera.row_time_s``).  ``gate_px``: oracle gating radius (default: the blob's radius
+    + 2 px, at least 3 px, at most half the distance between expected centres).
+    """
+    if mode not in ("oracle", "decoded"):
+        raise ValueError(f"mode must be 'oracle' or 'decoded', got {mode!r}")
+    raw = np.asarray(image_dn)
+    img = to_gray(raw) - np.float32(black_level)
+    if saturation_dn is None:
+        sd = _default_saturation(raw if raw.ndim == 2 else raw[..., 1])
+        saturation_dn = sd
+    sat_level = (float(saturation_dn) - black_level) if saturation_dn is not None else np.inf
+    row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
+    bg, sigma = background_noise(img)
+    peak = float(img.max()) if img.size else 0.0
+    if peak <= bg:
+        return Detections.empty()
+    thr = bg + max(K_SIGMA * sigma, REL_THRESHOLD * (peak - bg))
+    aspect = camera.fy / camera.fx
+    freqs = np.asarray(leds.frequency_hz, dtype=float) if leds is not None and len(leds) else np.zeros(0)
+    fpos = freqs[freqs > 0]
+    max_gap = (1.0 / (fpos.min() * row_time)) if (fpos.size and row_time > 0) else None
+    blobs = segment(img, thr, aspect, max_gap, peak_min=bg + 2.0 * (thr - bg))
+    if not blobs:
+        return Detections.empty()
+
+    H, W = img.shape
+    rec = []
+    axes = []
+    for bl in blobs:
+        h, w = bl.mask.shape
+        pad = 3
+        x0, y0 = max(bl.x0 - pad, 0), max(bl.y0 - pad, 0)
+        x1, y1 = min(bl.x0 + w + pad, W), min(bl.y0 + h + pad, H)
+        sub = img[y0:y1, x0:x1].astype(np.float64)
+        m = np.zeros(sub.shape, bool)
+        m[bl.y0 - y0:bl.y0 - y0 + h, bl.x0 - x0:bl.x0 - x0 + w] = bl.mask
+        # local background: the padded bbox ring outside the dilated blob
+        dil = cv2.dilate(m.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        ring = ~dil
+        local_bg = float(np.median(sub[ring])) if ring.sum() >= 8 else bg
+        if not np.isfinite(local_bg) or local_bg > thr:
+            local_bg = bg
+        I = sub - local_bg
+        satm = (sub + black_level >= saturation_dn - 0.5) if saturation_dn is not None else np.zeros(sub.shape, bool)
+        satm = satm & dil
+        # hull region (stripes leave gaps inside it)
+        pts = cv2.findNonZero(m.astype(np.uint8))
+        hull_m = np.zeros(sub.shape, np.uint8)
+        cv2.fillConvexPoly(hull_m, cv2.convexHull(pts), 1)
+        region = hull_m.astype(bool)
+        ax, an = _stripe_axis(I, region, sigma, peak - bg)
+        axes.append(ax)
+        rec.append(dict(x0=x0, y0=y0, I=I, m=m, dil=dil, sat=satm, region=region, pieces=bl.pieces,
+                        area=int(bl.mask.sum()), an=an))
+    decided = [a for a in axes if a is not None]
+    consensus = (0 if decided.count(0) >= decided.count(1) else 1) if decided else (
+        0 if True else 1)
+
+    out = dict(u=[], v=[], area=[], flux=[], sat=[], prof=[], chord=[], striped=[], radius=[])
+    for r_, ax in zip(rec, axes):
+        I, m, dil, satm = r_["I"], r_["m"], r_["dil"], r_["sat"]
+        flux = float(I[dil].sum())
+        wsum = np.where(dil, I, 0.0)
+        tot = wsum.sum()
+        hh, ww = I.shape
+        if tot > 0:
+            yy, xx = np.mgrid[0:hh, 0:ww]
+            um, vm = float((wsum * xx).sum() / tot), float((wsum * yy).sum() / tot)
+        else:
+            ys, xs = np.nonzero(m)
+            um, vm = float(xs.mean()), float(ys.mean())
+        axis = consensus if ax is None else ax
+        init = _ellipse_init(m)
+        band = None
+        if I.size > FIT_MAX_PIXELS:
+            yy, xx = np.mgrid[0:hh, 0:ww]
+            covi = _coverage(np.array([init[0], init[1], math.log(init[2]), math.log(init[3]), init[4]]),
+                             xx.astype(float), yy.astype(float))
+            band = dil & ~(cv2.erode(r_["region"].astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool))
+            band |= (covi > 0) & (covi < 1)
+            band = cv2.dilate(band.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        if satm.any():
+            # blooming spills saturated lines' excess charge along the readout, into lines that
+            # are not lit themselves (dark stripes, beyond the disk's rim): leave those out
+            sat_line = satm.any(axis=1 - axis)
+            reach = max(3, int(round(0.03 * max(hh, ww))))
+            near = np.convolve(sat_line.astype(float), np.ones(2 * reach + 1), "same") > 0
+            drop = near & ~sat_line
+            keep = np.broadcast_to(~(drop[:, None] if axis == 0 else drop[None, :]), I.shape)
+            band = keep.copy() if band is None else (band & keep)
+        fit = fit_disk(I, satm, sat_level, axis, init, aspect, band)
+        striped = False
+        if fit.ok:
+            sel = fit.chord >= 1.0
+            gs = fit.gains[sel]
+            if gs.size >= 2 and np.max(gs) > 0:
+                wts = fit.chord[sel]
+                mean = np.sum(wts * gs) / np.sum(wts)
+                sd = math.sqrt(np.sum(wts * (gs - mean) ** 2) / np.sum(wts))
+                striped = (sd / max(mean, 1e-30) > STRIPE_MIN_VARIATION) or r_["pieces"] > 1
+        if striped:
+            u, v = fit.u, fit.v
+            area = math.pi * fit.a * fit.b
+            radius = max(fit.a, fit.b)
+        else:
+            u, v = um, vm
+            area = r_["area"]
+            radius = math.sqrt(r_["area"] / math.pi)
+        out["u"].append(u + r_["x0"])
+        out["v"].append(v + r_["y0"])
+        out["area"].append(float(area))
+        out["flux"].append(flux)
+        out["sat"].append(bool(satm.any()))
+        prof = fit.gains if (fit.ok and striped) else None
+        out["prof"].append((prof, fit.chord if fit.ok else None, axis))
+        out["striped"].append(striped)
+        out["radius"].append(radius)
+
+    if _DEBUG is not None:
+        _DEBUG.append(out)
+    n = len(out["u"])
+    u = np.asarray(out["u"])
+    v = np.asarray(out["v"])
+    ids = np.full(n, -1, dtype=int)
+    conf = np.zeros(n)
+    fhz = np.full(n, np.nan)
+    radius = np.asarray(out["radius"])
+    if mode == "oracle":
+        if expected:
+            keys = list(expected.keys())
+            E = np.array([expected[k] for k in keys], dtype=float).reshape(-1, 2)
+            D = np.hypot(u[:, None] - E[None, :, 0], v[:, None] - E[None, :, 1])
+            if len(E) > 1:
+                dd = np.hypot(E[:, None, 0] - E[None, :, 0], E[:, None, 1] - E[None, :, 1])
+                np.fill_diagonal(dd, np.inf)
+                half = 0.5 * dd.min()
+            else:
+                half = np.inf
+            gate = (np.full(n, float(gate_px)) if gate_px is not None
+                    else np.minimum(np.maximum(radius + 2.0, 3.0), max(half, 3.0)))
+            cost = np.where(D <= gate[:, None], D, 1e6)
+            ri, ci = linear_sum_assignment(cost)
+            for i, j in zip(ri, ci):
+                if cost[i, j] < 1e6:
+                    ids[i] = int(keys[j])
+                    conf[i] = 1.0
+    else:
+        from .scene import ModOok  # local: avoid a cycle at import time
+        if isinstance(modulation, ModOok):
+            for k, (prof, chord, axis) in enumerate(out["prof"]):
+                if prof is None:
+                    continue
+                wts = _line_weights(chord)
+                res = decode_ook(prof, wts, row_time, modulation.symbol_rate_hz, modulation.id_bits)
+                if res.led_id >= 0 and (leds is None or res.led_id in set(int(i) for i in leds.ids)):
+                    ids[k], conf[k] = res.led_id, res.confidence
+        elif fpos.size:
+            cand_ids = np.asarray(leds.ids)[freqs > 0]
+            for k, (prof, chord, axis) in enumerate(out["prof"]):
+                if prof is None:
+                    continue
+                wts = _line_weights(chord)
+                res = decode_frequency(prof, wts, row_time, fpos)
+                fhz[k] = res.frequency_hz
+                if res.index >= 0:
+                    ids[k], conf[k] = int(cand_ids[res.index]), res.confidence
+        # one blob per LED: the most confident keeps the id
+        for lid in np.unique(ids[ids >= 0]):
+            ks = np.nonzero(ids == lid)[0]
+            if len(ks) > 1:
+                keep = ks[np.argmax(conf[ks])]
+                for k in ks:
+                    if k != keep:
+                        ids[k] = -1
+    return Detections(ids, u, v, np.asarray(out["area"]), np.asarray(out["flux"]),
+                      np.asarray(out["sat"], dtype=bool), conf,
+                      fhz if mode == "decoded" and fpos.size else None)
+
+
+# ---------------------------------------------------------------------------------- files (CLI)
+def read_camera_json(path: str | Path) -> Camera:
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{p}: cannot read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"{p}: a camera file must be a JSON object")
+    for key in ("K", "resolution_px"):
+        if key not in d:
+            raise ValueError(f"{p}: missing key {key!r} (needs K, distortion, resolution_px, row_time_s)")
+    try:
+        cam = Camera.from_json(d)
+        res = [int(x) for x in d["resolution_px"]]
+        if len(res) != 2 or min(res) <= 0:
+            raise ValueError("resolution_px must be [width, height] in pixels")
+        rt = float(d.get("row_time_s", 0.0))
+        if not math.isfinite(rt) or rt < 0:
+            raise ValueError("row_time_s must be a non-negative number of seconds")
+    except (TypeError, ValueError, KeyError) as exc:
+        raise ValueError(f"{p}: {exc}") from None
+    return cam
+
+
+def read_leds_csv(path: str | Path) -> LedMap:
+    import pandas as pd
+
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"{p}: no such file")
+    try:
+        df = pd.read_csv(p)
+    except Exception as exc:  # pandas raises many kinds
+        raise ValueError(f"{p}: not a readable CSV: {str(exc).splitlines()[0] if str(exc) else exc}") from None
+    need = ["led_id", "x_m", "y_m", "z_m"]
+    missing = [c for c in need if c not in df.columns]
+    if missing:
+        raise ValueError(f"{p}: missing column(s) {', '.join(missing)} "
+                         "(needs led_id,x_m,y_m,z_m,radius_m,frequency_hz)")
+    if len(df) == 0:
+        raise ValueError(f"{p}: no LEDs listed")
+    try:
+        ids = df["led_id"].astype(int).to_numpy()
+        pos = df[["x_m", "y_m", "z_m"]].astype(float).to_numpy()
+        rad = (df["radius_m"].astype(float).to_numpy() if "radius_m" in df.columns
+               else np.zeros(len(df)))
+        fr = (df["frequency_hz"].fillna(0).astype(float).to_numpy() if "frequency_hz" in df.columns
+              else np.zeros(len(df)))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{p}: non-numeric value: {exc}") from None
+    if not np.all(np.isfinite(pos)) or not np.all(np.isfinite(fr)):
+        raise ValueError(f"{p}: positions and frequencies must be finite numbers")
+    if len(set(ids.tolist())) != len(ids):
+        raise ValueError(f"{p}: duplicate led_id")
+    return LedMap(ids=ids, positions=pos, radius_m=rad, frequency_hz=fr)
+
+
+def detections_frame(det: Detections):
+    import pandas as pd
+
+    d = {"led_id": det.led_id.astype(int), "u_px": det.u, "v_px": det.v, "area_px": det.area,
+         "flux": det.flux, "saturated": det.saturated.astype(bool),
+         "confidence": det.confidence if det.confidence is not None else np.ones(len(det))}
+    if det.frequency_hz is not None:
+        d["frequency_hz"] = det.frequency_hz
+    return pd.DataFrame(d)
+
+
+def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decoded", *,
+                black_level: float = 0.0, saturation_dn: float | None = None):
+    """``occbench detect``: an image file + camera.json + leds.csv → one row per LED found.
+
+    Columns ``led_id, u_px, v_px, area_px, flux, saturated, confidence`` and, for frequency ids,
+    ``frequency_hz``.  Bad files raise ``ValueError`` with one line naming the file and the problem.
+    """
+    from .sensor import decode
+
+    cam = read_camera_json(camera_json_path)
+    leds = read_leds_csv(leds_csv_path)
+    img = decode(image_path)
+    h, w = img.shape[:2]
+    if (w, h) != (cam.width, cam.height):
+        if (h, w) == (cam.width, cam.height):
+            raise ValueError(f"{image_path}: image is {w}x{h} but {camera_json_path} says "
+                             f"{cam.width}x{cam.height} (rotated? calibrate the camera in this orientation)")
+        raise ValueError(f"{image_path}: image is {w}x{h} but {camera_json_path} says {cam.width}x{cam.height}")
+    if mode == "oracle":
+        raise ValueError("oracle ids need ground truth; files on disk are detected in 'decoded' mode")
+    det = detect(img, cam, leds, black_level=black_level, saturation_dn=saturation_dn, mode=mode)
+    df = detections_frame(det)
+    return df.sort_values(["led_id", "u_px"], kind="stable").reset_index(drop=True)

@@ -1,0 +1,339 @@
+"""LED modulation for optical camera communication, and its decoding from a rolling-shutter profile.
+
+Two schemes (``leds.modulation`` in a scene):
+
+* ``frequency`` — each LED a square wave at its own frequency and duty (Luxapose, MobiCom 2014).
+  The id an LED broadcasts is its frequency (``leds.csv: frequency_hz``).
+* ``ook`` — Manchester-coded packets repeated back to back (IEEE 802.15.7's camera modes).  A packet
+  is ``HEADER`` (chips 1 1 1 0 0 0: runs of three, which Manchester data never contains) followed by
+  the LED id in ``id_bits`` bits, most significant first, and one even-parity bit, each bit two
+  chips (1 → 1 0, 0 → 0 1).  ``symbol_rate_hz`` is the chip rate.  The id an LED broadcasts is its
+  ``led_id``.
+
+An LED is either on (weight 1: its rendered layer, i.e. its rated flux) or off (0); the rolling
+shutter sees, in each line, the waveform's **mean over that line's exposure window** — computed
+analytically from the waveform's running integral, never by sampling.
+
+Decoding works on a *line profile*: the lit-disk level of a blob in each line (row or column) across
+the stripes, with the time between lines (``row_time_s``):
+
+* :func:`decode_frequency` fits, for every candidate frequency, a Fourier series of the fundamental
+  and its harmonics (unknown phase, duty, clipping and blur are absorbed by the harmonics) by
+  weighted least squares, and picks the candidate with the smallest residual whose fundamental is
+  the dominant component (so that 2 kHz does not win on a 4 kHz LED through its second harmonic);
+  the frequency itself is refined on a fine grid around it.
+* :func:`decode_ook` samples the profile chip by chip at every chip phase, finds the header by
+  correlation over one packet treated cyclically (packets repeat, so any packet-long window is a
+  rotation of the packet), decodes Manchester, and checks the parity.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .scene import ModFrequency, ModNone, ModOok, rng as scene_rng
+
+HEADER = np.array([1, 1, 1, 0, 0, 0], dtype=np.int8)
+
+
+# ------------------------------------------------------------------------------------ waveforms
+class Waveform:
+    """An LED's on/off waveform s(t) ∈ [0, 1]; :meth:`mean` is its mean over [a, b]."""
+
+    def integral(self, t: np.ndarray) -> np.ndarray:  # ∫_0^t s
+        raise NotImplementedError
+
+    def mean(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        a = np.asarray(a, dtype=float)
+        b = np.asarray(b, dtype=float)
+        width = b - a
+        out = np.empty(np.broadcast(a, b).shape)
+        pos = width > 0
+        out[...] = np.where(pos, (self.integral(b) - self.integral(a)) / np.where(pos, width, 1.0),
+                            self.value(a))
+        return out
+
+    def value(self, t: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Constant(Waveform):
+    level: float = 1.0
+
+    def integral(self, t):
+        return np.asarray(t, dtype=float) * self.level
+
+    def value(self, t):
+        return np.full(np.shape(t), self.level)
+
+
+@dataclass(frozen=True)
+class SquareWave(Waveform):
+    """On during [φ + k/f, φ + (k + duty)/f)."""
+
+    frequency_hz: float
+    duty: float = 0.5
+    phase_s: float = 0.0
+
+    def integral(self, t):
+        x = (np.asarray(t, dtype=float) - self.phase_s) * self.frequency_hz
+        k = np.floor(x)
+        return (k * self.duty + np.minimum(x - k, self.duty)) / self.frequency_hz
+
+    def value(self, t):
+        x = (np.asarray(t, dtype=float) - self.phase_s) * self.frequency_hz
+        return ((x - np.floor(x)) < self.duty).astype(float)
+
+
+@dataclass(frozen=True, eq=False)
+class ChipSequence(Waveform):
+    """A periodic chip sequence (0/1 per chip), chip duration ``chip_s``, starting at ``phase_s``."""
+
+    chips: np.ndarray
+    chip_s: float
+    phase_s: float = 0.0
+
+    def __post_init__(self):
+        c = np.asarray(self.chips, dtype=float)
+        object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(c)]))
+
+    def integral(self, t):
+        n = len(self.chips)
+        x = (np.asarray(t, dtype=float) - self.phase_s) / self.chip_s   # in chips
+        p = np.floor(x / n)                                             # whole packets
+        r = x - p * n                                                   # chips into the packet
+        k = np.minimum(np.floor(r).astype(np.int64), n - 1)
+        frac = r - k
+        cum = self._cum
+        return (p * cum[-1] + cum[k] + frac * np.asarray(self.chips, dtype=float)[k]) * self.chip_s
+
+    def value(self, t):
+        n = len(self.chips)
+        x = (np.asarray(t, dtype=float) - self.phase_s) / self.chip_s
+        k = np.floor(x).astype(np.int64) % n
+        return np.asarray(self.chips, dtype=float)[k]
+
+
+def ook_packet(led_id: int, id_bits: int) -> np.ndarray:
+    """The chips of one packet: HEADER + Manchester(id bits MSB first + even parity)."""
+    if not 0 <= int(led_id) < 2 ** id_bits:
+        raise ValueError(f"LED id {led_id} does not fit in {id_bits} bits")
+    bits = [(int(led_id) >> (id_bits - 1 - i)) & 1 for i in range(id_bits)]
+    bits.append(sum(bits) % 2)
+    chips = [c for b in bits for c in ((1, 0) if b else (0, 1))]
+    return np.concatenate([HEADER, np.asarray(chips, dtype=np.int8)])
+
+
+def packet_chips(id_bits: int) -> int:
+    return len(HEADER) + 2 * (id_bits + 1)
+
+
+def led_waveforms(modulation, led_ids: Iterable[int], seed: int) -> dict[int, Waveform]:
+    """Each LED's waveform under a scene's ``leds.modulation``.
+
+    LEDs are free-running: each has a fixed phase (seeded by the scene seed and its id), and the
+    frame's start time ``t0`` (drawn per frame) supplies the frame-to-frame randomness.
+    """
+    out: dict[int, Waveform] = {}
+    for i in led_ids:
+        i = int(i)
+        g = scene_rng(seed, "led-phase", i)
+        if modulation is None or isinstance(modulation, ModNone):
+            out[i] = Constant(1.0)
+        elif isinstance(modulation, ModFrequency):
+            f = float(modulation.frequencies_hz[i])
+            out[i] = SquareWave(f, float(modulation.duty), float(g.uniform(0, 1 / f)))
+        elif isinstance(modulation, ModOok):
+            chip = 1.0 / float(modulation.symbol_rate_hz)
+            chips = ook_packet(i, int(modulation.id_bits))
+            out[i] = ChipSequence(chips, chip, float(g.uniform(0, chip * len(chips))))
+        else:
+            raise ValueError(f"unknown modulation {modulation!r}")
+    return out
+
+
+def line_weights(wave: Waveform, n_lines: int, t0: float, line_time_s: float,
+                 exposure_s: float) -> np.ndarray:
+    """Weight of every line: the waveform's mean over [t0 + s·line_time, … + exposure]."""
+    a = t0 + np.arange(n_lines, dtype=float) * line_time_s
+    return wave.mean(a, a + exposure_s)
+
+
+# -------------------------------------------------------------------------------------- decoding
+@dataclass(frozen=True)
+class FrequencyDecode:
+    index: int              # index into the candidates, −1 when undecided
+    frequency_hz: float     # refined estimate (NaN when there is no periodic signal)
+    confidence: float       # [0, 1]
+    explained: float        # fraction of the profile's variance the best model explains
+
+
+def _fourier_design(t: np.ndarray, f: float, harmonics: int) -> np.ndarray:
+    cols = [np.ones_like(t)]
+    for h in range(1, harmonics + 1):
+        ph = 2 * np.pi * h * f * t
+        cols += [np.cos(ph), np.sin(ph)]
+    return np.stack(cols, axis=1)
+
+
+def _fit(t, y, w, f, harmonics):
+    A = _fourier_design(t, f, harmonics)
+    sw = np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
+    res = y - A @ coef
+    rss = float(np.sum(w * res * res))
+    amps = np.hypot(coef[1::2], coef[2::2])
+    return rss, amps
+
+
+def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_s: float,
+                     candidates_hz: Sequence[float], *, min_explained: float = 0.35,
+                     min_depth: float = 0.02) -> FrequencyDecode:
+    """The candidate frequency that best explains a line profile (see the module docstring).
+
+    ``profile[s]`` is the lit level in line s (any units), ``weights[s]`` its reliability (e.g. the
+    number of pixels averaged; 0 drops a line).  Lines are ``line_time_s`` apart in time.  A
+    profile whose fundamental's amplitude is below ``min_depth`` of its mean level is unmodulated
+    (index −1), as is one where the best model explains less than ``min_explained`` of the variance.
+    """
+    y = np.asarray(profile, dtype=float)
+    w = np.ones_like(y) if weights is None else np.asarray(weights, dtype=float)
+    ok = np.isfinite(y) & (w > 0)
+    s = np.nonzero(ok)[0].astype(float)
+    y, w = y[ok], w[ok]
+    cands = np.asarray(candidates_hz, dtype=float)
+    bad = FrequencyDecode(-1, float("nan"), 0.0, 0.0)
+    if len(y) < 5 or not len(cands) or line_time_s <= 0:
+        return bad
+    t = s * line_time_s
+    ybar = np.sum(w * y) / np.sum(w)
+    rss0 = float(np.sum(w * (y - ybar) ** 2))
+    if rss0 <= 1e-12 * max(1.0, float(np.sum(w * y * y))):
+        return bad
+    n = len(y)
+    span = (s[-1] - s[0] + 1) * line_time_s
+
+    def harmonics_for(f):
+        # below the line-sampling Nyquist limit, and few enough for the data
+        h_nyq = int(np.floor(0.5 / (f * line_time_s) - 1e-9))
+        return max(1, min(3, h_nyq, int(n / 3 - 1) // 2))
+
+    def score(f):
+        """(RSS, BIC, valid) of the Fourier model at f."""
+        h = harmonics_for(f)
+        if 0.5 / (f * line_time_s) < 1.0:      # fundamental above Nyquist: aliased, not decodable
+            return rss0, np.inf, False
+        rss, amps = _fit(t, y, w, f, h)
+        dominant = amps[0] >= 0.5 * amps.max() - 1e-15
+        bic = n * np.log(rss / n + 1e-12 * rss0 / n + 1e-300) + (2 * h + 1) * np.log(n)
+        return rss, bic, bool(dominant)
+
+    scores, bics = [], []
+    for f in cands:
+        rss, bic, dom = score(f)
+        scores.append(rss if dom else rss0)
+        bics.append(bic if dom else np.inf)
+    scores, bics = np.asarray(scores), np.asarray(bics)
+    order = np.lexsort((scores, bics))
+    best = int(order[0])
+    if not np.isfinite(bics[best]):
+        return bad
+    r1 = scores[best]
+    r2 = scores[order[1]] if len(order) > 1 else rss0
+    explained = 1.0 - r1 / rss0
+    # refine the frequency on a fine grid around the winner (for reporting, and as a check)
+    fb = cands[best]
+    spacing = np.min(np.diff(np.unique(cands))) if len(np.unique(cands)) > 1 else 0.25 * fb
+    grid = fb + np.linspace(-0.5, 0.5, 41) * spacing
+    grid = grid[grid > 0]
+    gs = np.array([_fit(t, y, w, f, harmonics_for(f))[0] for f in grid])
+    j = int(np.argmin(gs))
+    if 0 < j < len(grid) - 1:
+        d = gs[j - 1] - 2 * gs[j] + gs[j + 1]
+        off = 0.5 * (gs[j - 1] - gs[j + 1]) / d if d > 0 else 0.0
+        f_est = float(grid[j] + off * (grid[1] - grid[0]))
+    else:
+        f_est = float(grid[j])
+    # confidence: how much better the winner is than the runner-up, times how much it explains,
+    # and whether the profile spans enough of a period to tell neighbours apart
+    margin = float(np.clip((r2 - r1) / max(r2, 1e-300), 0.0, 1.0))
+    periods = span * fb
+    conf = float(np.clip(explained, 0, 1) * np.clip(margin / 0.3, 0, 1) * np.clip(periods / 1.0, 0, 1))
+    _, amps = _fit(t, y, w, fb, harmonics_for(fb))
+    depth = amps[0] / max(abs(ybar), 1e-300)
+    n_par = 2 * harmonics_for(fb) + 1
+    if explained < max(min_explained, 3.0 * n_par / n) or depth < min_depth:
+        return FrequencyDecode(-1, f_est if depth >= min_depth else float("nan"), 0.0, float(explained))
+    return FrequencyDecode(best, f_est, conf, float(explained))
+
+
+@dataclass(frozen=True)
+class OokDecode:
+    led_id: int             # −1 when no valid packet was found
+    confidence: float
+    parity_ok: bool
+
+
+def decode_ook(profile: np.ndarray, weights: np.ndarray | None, line_time_s: float,
+               symbol_rate_hz: float, id_bits: int) -> OokDecode:
+    """Decode one packet from a line profile; needs at least one packet's length of lines."""
+    y = np.asarray(profile, dtype=float)
+    w = np.ones_like(y) if weights is None else np.asarray(weights, dtype=float)
+    ok = np.isfinite(y) & (w > 0)
+    if ok.sum() < 4:
+        return OokDecode(-1, 0.0, False)
+    idx = np.nonzero(ok)[0]
+    lo_i, hi_i = idx[0], idx[-1]
+    # fill dropped lines inside the span by interpolation
+    s_all = np.arange(lo_i, hi_i + 1)
+    y = np.interp(s_all, idx, y[idx])
+    chip = 1.0 / (symbol_rate_hz * line_time_s)           # lines per chip
+    n_packet = packet_chips(id_bits)
+    n_lines = len(y)
+    if n_lines < n_packet * chip:
+        return OokDecode(-1, 0.0, False)
+    lo, hi = np.percentile(y, 10), np.percentile(y, 90)
+    if hi - lo <= 1e-12 * max(1.0, abs(hi)):
+        return OokDecode(-1, 0.0, False)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    soft = np.clip((y - mid) / half, -1.5, 1.5)
+    cs = np.concatenate([[0.0], np.cumsum(soft)])
+    header = 2.0 * HEADER - 1.0
+    best = (-np.inf, None)
+    rot_idx = (np.arange(n_packet)[:, None] + np.arange(n_packet)[None, :]) % n_packet
+    nh = len(HEADER)
+    for phase in np.arange(0.0, chip, max(chip / 16, 0.25)):
+        n_chips = int(np.floor((n_lines - phase) / chip))
+        if n_chips < n_packet:
+            continue
+        # soft value of each chip: the mean over its central half
+        a = phase + (np.arange(n_chips) + 0.25) * chip
+        b = phase + (np.arange(n_chips) + 0.75) * chip
+        ia = np.clip(np.round(a).astype(int), 0, n_lines)
+        ib = np.clip(np.maximum(np.round(b).astype(int), ia + 1), 0, n_lines)
+        c = (cs[ib] - cs[ia]) / (ib - ia)
+        # any packet-long window is a rotation of the packet: try a few windows, all rotations
+        for start in range(0, min(n_chips - n_packet, 3) + 1):
+            rots = c[start:start + n_packet][rot_idx]            # (rotation, chip)
+            hs = rots[:, :nh] @ header / nh
+            data = rots[:, nh:].reshape(n_packet, -1, 2)
+            ms = np.mean(np.abs(data[:, :, 0] - data[:, :, 1]), axis=1) / 2
+            sc = hs + ms
+            k = int(np.argmax(sc))
+            if sc[k] > best[0]:
+                best = (float(sc[k]), (rots[k], float(hs[k]), float(ms[k])))
+    if best[1] is None:
+        return OokDecode(-1, 0.0, False)
+    pk, hs, ms = best[1]
+    data = pk[len(HEADER):].reshape(-1, 2)
+    bits = (data[:, 0] > data[:, 1]).astype(int)
+    value = 0
+    for b in bits[:-1]:
+        value = (value << 1) | int(b)
+    parity_ok = (int(bits[:-1].sum()) % 2) == int(bits[-1])
+    margin = float(np.min(np.abs(data[:, 0] - data[:, 1]))) / 2
+    conf = float(np.clip(min(hs, ms, margin), 0, 1)) if parity_ok else 0.0
+    return OokDecode(value if parity_ok else -1, conf, parity_ok)

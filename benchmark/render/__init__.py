@@ -1,0 +1,363 @@
+"""Rendering: one linear radiance layer per LED (and one ambient layer) per pose.
+
+Path-traced radiance is linear in each emitter's radiance (DESIGN.md, "Rendering: light is
+linear"), so a pose is rendered once into layers and every frame is a weighted sum of them.
+
+How the layers are rendered (each point measured or tested, see tests/test_render.py):
+
+- the room is grey and the LEDs white, so one RGB render carries three emitters at once, one per
+  channel: 9 LEDs cost 3 renders per pose (10 emitters with an ambient fixture, 4);
+- every render uses the same Mitsuba scene (built once per process for a scene and camera); the
+  emitters a render carries and the camera pose are set through :func:`mitsuba.traverse`, so the
+  compiled kernels are reused; emitters not carried have sampling weight 0;
+- the camera is the distorted-pinhole sensor plugin (:mod:`.sensor_plugin`): lens distortion is
+  rendered, never resampled; film float32, box filter;
+- ``method='split'`` (the default) spends the samples where positioning is decided: a layer is
+  its emitter's *direct* image (what camera rays see emitted), rendered at ``led_spp`` in small
+  film windows around the disk, plus everything else (*bounce*, see :mod:`.integrators`),
+  rendered over the whole frame at ``spp`` and, on frames of more than 4 x
+  :data:`BOUNCE_MIN_PIXELS`, at a resolution reduced by a power of two (bounce light is smooth)
+  and bilinearly upsampled.  Direct + bounce is exactly what the path tracer estimates (the
+  bounce integrator subtracts the first-hit emission sample by sample), so the split is
+  unbiased; the one approximation is the binned bounce (a blur of smooth light over f x f
+  pixels).  ``method='full'`` renders each layer as plain path-traced frames at ``spp``.
+
+Importing this package does not import Mitsuba; the first render does (via :func:`setup_variant`).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from ..camera import Camera
+from ..geometry import Pose
+from ..scene import Scene, seed_int
+from . import windows
+from .variant import setup_variant
+
+__all__ = ["PoseLayers", "render_pose", "render_naive", "setup_variant", "exr_bytes",
+           "read_exr", "channel_groups", "clear_cache", "METHODS", "led_spp_of", "stats",
+           "reset_stats"]
+
+METHODS = ("split", "full")
+# Upper bound on samples (pixels x spp) in flight in one Mitsuba pass: bounds memory; more
+# samples are rendered in several passes with independent seeds and averaged.
+MAX_LANES_PER_PASS = 1 << 24
+# The split render's bounce light keeps at least this many pixels when it is binned.
+BOUNCE_MIN_PIXELS = 1 << 17
+# led_spp when the scene does not set render.led_spp.
+LED_SPP_FACTOR = 16
+
+_stats = {"mitsuba_s": 0.0, "renders": 0, "samples": 0}
+
+
+def stats() -> dict:
+    """Counters since :func:`reset_stats`: wall seconds inside Mitsuba (``mi.render`` and the
+    kernels it runs), renders, samples traced."""
+    return dict(_stats)
+
+
+def reset_stats() -> None:
+    _stats.update(mitsuba_s=0.0, renders=0, samples=0)
+
+
+@dataclass(frozen=True, eq=False)
+class PoseLayers:
+    pose_id: int
+    ambient: np.ndarray          # (H, W) float32 radiance, W m^-2 sr^-1 (zeros if no ambient light)
+    leds: dict[int, np.ndarray]  # led_id -> (H, W) float32 radiance of that LED alone incl. bounce
+
+    def compose(self, weights: dict[int, float] | None = None, ambient: float = 1.0) -> np.ndarray:
+        """``ambient * ambient_layer + sum_i weights[i] * led_layer_i`` (all LEDs at 1 by default)."""
+        out = self.ambient.astype(np.float32) * np.float32(ambient)
+        for i, layer in self.leds.items():
+            w = 1.0 if weights is None else weights.get(i, 0.0)
+            if w:
+                out = out + np.float32(w) * layer
+        return out
+
+
+def channel_groups(scene: Scene) -> list[list[str]]:
+    """The emitter keys of each RGB render, three per render: the LEDs in id order, then the
+    ambient fixture (if any)."""
+    from .builder import emitters
+    keys = [e.key for e in emitters(scene)]
+    return [keys[i:i + 3] for i in range(0, len(keys), 3)]
+
+
+# --------------------------------------------------------------------------------- the renderer
+class _Renderer:
+    """One Mitsuba scene for a (scene, camera) pair, reused across poses and layers."""
+
+    def __init__(self, scene: Scene, camera: Camera):
+        self.variant = setup_variant(scene.render.variant)
+        import mitsuba as mi
+        from . import builder, integrators, sensor_plugin
+        integrators.register()
+        self.mi, self.builder, self.sp = mi, builder, sensor_plugin
+        self.scene, self.camera = scene, camera
+        self.pose = Pose(-1, np.array([0.5 * scene.room.size_m[0], 0.5 * scene.room.size_m[1],
+                                       0.0]), np.eye(3))
+        self.mi_scene = mi.load_dict(builder.scene_dict(scene, camera, self.pose))
+        self.params = mi.traverse(self.mi_scene)
+        self.sensors: dict[Any, tuple[Any, Any]] = {}     # extra sensors: key -> (sensor, params)
+        self.integrators: dict[Any, Any] = {}
+        self.emission: tuple | None = None
+        self.bounce_f = windows.bounce_factor(camera.width, camera.height, BOUNCE_MIN_PIXELS)
+        self.lock = threading.RLock()
+
+    # ------------------------------------------------------------------------------- parts
+    def integrator(self, kind: str, max_depth: int | None = None):
+        max_depth = self.scene.render.max_depth if max_depth is None else max_depth
+        key = (kind, max_depth)
+        if key not in self.integrators:
+            t = "path" if kind == "path" else "occbench_bounce"
+            self.integrators[key] = self.mi.load_dict({"type": t, "max_depth": int(max_depth)})
+        return self.integrators[key]
+
+    def sensor(self, key=None):
+        """The scene's full-frame sensor (``key=None``), the binned bounce sensor (``'bounce'``)
+        or a window sensor (``('windows', n, w, h)``), posed at the current pose."""
+        if key is None:
+            return self.mi_scene.sensors()[0]
+        if key not in self.sensors:
+            b, cam = self.builder, self.camera
+            if key == "bounce":
+                f = self.bounce_f
+                film = b.film_dict(math.ceil(cam.width / f), math.ceil(cam.height / f))
+                d = self.sp.sensor_dict(cam, self.pose, film, b.sampler_dict(1), pixel_scale=f)
+            else:
+                _, n, w, h = key
+                d = self.sp.sensor_dict(cam, self.pose, b.film_dict(w, n * h), b.sampler_dict(1),
+                                        windows=(n, w, h))
+            s = self.mi.load_dict(d)
+            self.sensors[key] = (s, self.mi.traverse(s))
+        return self.sensors[key][0]
+
+    def set_pose(self, pose: Pose) -> None:
+        self.pose = pose
+        self.sp.set_pose(self.params, "sensor.", pose)
+        self.params.update()
+        for _, params in self.sensors.values():
+            self.sp.set_pose(params, "", pose)
+            params.update()
+
+    def set_windows(self, key, offsets) -> None:
+        params = self.sensors[key][1]
+        self.sp.set_windows(params, "", offsets)
+        params.update()
+
+    def set_emission(self, channels: dict[str, int]) -> None:
+        key = tuple(sorted(channels.items()))
+        if key != self.emission:
+            self.builder.set_emission(self.params, self.scene, channels)
+            self.params.update()
+            self.emission = key
+
+    def render(self, *, spp: int, seed: int, sensor=None, integrator=None) -> np.ndarray:
+        """(h, w, 3) float32 of the current pose and emission, in passes of bounded size."""
+        mi = self.mi
+        sensor = self.sensor() if sensor is None else sensor
+        integrator = self.integrator("path") if integrator is None else integrator
+        w, h = (int(v) for v in sensor.film().crop_size())
+        passes = windows.spp_passes(spp, MAX_LANES_PER_PASS // (w * h))
+        t0 = time.perf_counter()
+        if len(passes) == 1:
+            out = np.array(mi.render(self.mi_scene, sensor=sensor, integrator=integrator,
+                                     spp=spp, seed=seed), dtype=np.float32)
+        else:
+            out = None
+            for k, n in enumerate(passes):
+                img = np.array(mi.render(self.mi_scene, sensor=sensor, integrator=integrator,
+                                         spp=n, seed=seed_int(seed, "pass", k)), dtype=np.float32)
+                out = img * np.float32(n) if out is None else out + img * np.float32(n)
+            out /= np.float32(spp)
+        _stats["mitsuba_s"] += time.perf_counter() - t0
+        _stats["renders"] += 1
+        _stats["samples"] += w * h * spp
+        return out
+
+
+_cache: dict[str, _Renderer] = {}
+_cache_lock = threading.Lock()
+MAX_CACHED = 2
+
+
+def _key(scene: Scene, camera: Camera) -> str:
+    import json
+    return json.dumps([scene.to_dict(), camera.to_json()], sort_keys=True, default=str)
+
+
+def _renderer(scene: Scene, camera: Camera) -> _Renderer:
+    setup_variant(scene.render.variant)     # (re)selects this scene's variant if another was set
+    k = _key(scene, camera)
+    with _cache_lock:
+        r = _cache.pop(k, None)
+        if r is None:
+            r = _Renderer(scene, camera)
+        _cache[k] = r                       # most recently used last
+        while len(_cache) > MAX_CACHED:
+            _cache.pop(next(iter(_cache)))
+        return r
+
+
+def clear_cache() -> None:
+    with _cache_lock:
+        _cache.clear()
+
+
+def _advance(progress, n: int = 1) -> None:
+    if progress is None:
+        return
+    if hasattr(progress, "update"):
+        progress.update(n)
+    else:
+        progress(n)
+
+
+def led_spp_of(scene: Scene, spp: int | None = None) -> int:
+    """Samples per pixel of the LEDs' direct images in the split render."""
+    if scene.render.led_spp is not None:
+        return int(scene.render.led_spp)
+    return LED_SPP_FACTOR * int(spp or scene.render.spp)
+
+
+# ------------------------------------------------------------------------------------- the API
+def render_pose(scene: Scene, camera: Camera, pose: Pose, *, spp: int | None = None,
+                progress: Callable[[int], Any] | Any = None, method: str = "split",
+                led_spp: int | None = None) -> PoseLayers:
+    """Render the ambient layer and one layer per LED for ``pose``.
+
+    ``camera`` is ``Camera.from_spec(scene.camera, scene.render.scale)`` (already scaled).
+    ``spp`` overrides ``scene.render.spp`` (the bounce light's, or with ``method='full'`` every
+    pixel's samples); ``led_spp`` overrides the direct images' (default ``render.led_spp``, else
+    16 x spp).  ``progress`` (a callable taking a count, or an object with ``update(n)`` such as a
+    tqdm bar) is advanced by one per emitter group (RGB render).
+    Deterministic: the same inputs give the same bytes (seeds from ``seed_int``).
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    spp = int(spp or scene.render.spp)
+    led_spp = int(led_spp or led_spp_of(scene, spp))
+    r = _renderer(scene, camera)
+    H, W = camera.height, camera.width
+    layers: dict[str, np.ndarray] = {}
+    with r.lock:
+        r.set_pose(pose)
+        for g, keys in enumerate(channel_groups(scene)):
+            r.set_emission({k: c for c, k in enumerate(keys)})
+            seed = seed_int(scene.seed, "render", pose.pose_id, g)
+            if method == "full":
+                img = r.render(spp=spp, seed=seed)
+                chans = [np.ascontiguousarray(img[..., c]) for c in range(len(keys))]
+            else:
+                chans = _render_split(r, keys, spp, led_spp, seed)
+            layers.update(zip(keys, chans))
+            _advance(progress)
+    from .builder import AMBIENT_KEY
+    ambient = layers.pop(AMBIENT_KEY, None)
+    if ambient is None:
+        ambient = np.zeros((H, W), dtype=np.float32)
+    leds = {int(k.split("_")[1]): v for k, v in layers.items()}
+    return PoseLayers(pose_id=pose.pose_id, ambient=ambient, leds=dict(sorted(leds.items())))
+
+
+def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
+                  seed: int) -> list[np.ndarray]:
+    """Bounce over the frame (binned where large) + direct images in windows: one (H, W)
+    float32 layer per emitter of ``keys``."""
+    cam, f = r.camera, r.bounce_f
+    bounce = r.render(spp=spp, seed=seed, sensor=r.sensor("bounce"),
+                      integrator=r.integrator("bounce"))
+    out = [windows.upsample(np.ascontiguousarray(bounce[..., c]), f, cam.width, cam.height)
+           for c in range(len(keys))]
+    from .builder import emitters
+    em = {e.key: e for e in emitters(r.scene)}
+    boxes, whole = [], []
+    for c, k in enumerate(keys):
+        box = windows.disk_window(cam, r.pose, em[k].center, em[k].radius)
+        if box == "frame":
+            whole.append(c)
+        elif box is not None:
+            boxes.append((c, box))
+    direct_seed = seed_int(seed, "direct")
+    if boxes:
+        ww = windows.bucket(max(b[2] - b[0] + 1 for _, b in boxes))
+        wh = windows.bucket(max(b[3] - b[1] + 1 for _, b in boxes))
+        key = ("windows", len(boxes), ww, wh)
+        sensor = r.sensor(key)
+        r.set_windows(key, [(b[0], b[1]) for _, b in boxes])
+        img = r.render(spp=led_spp, seed=direct_seed, sensor=sensor,
+                       integrator=r.integrator("path", max_depth=1))
+        for j, (c, (x0, y0, _, _)) in enumerate(boxes):
+            tile = img[j * wh:(j + 1) * wh, :, c]
+            h, w = min(wh, cam.height - y0), min(ww, cam.width - x0)
+            out[c][y0:y0 + h, x0:x0 + w] += tile[:h, :w]
+    if whole:   # a disk the windows cannot bound: its direct image over the whole frame
+        img = r.render(spp=spp, seed=seed_int(seed, "direct-frame"),
+                       integrator=r.integrator("path", max_depth=1))
+        for c in whole:
+            out[c] += img[..., c]
+    return out
+
+
+def render_naive(scene: Scene, camera: Camera, pose: Pose, *, leds=None, ambient: bool = True,
+                 spp: int | None = None, seed_key: Any = "naive",
+                 crop: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """One plain path-traced frame, (H, W) float32, with the LEDs ``leds`` (all by default)
+    and, if ``ambient``, the ambient fixture on.  The reference for tests and the baseline of
+    the performance harness (a frame rendered the obvious way).  ``crop`` = (x0, y0, w, h)
+    renders only that film crop window (the same pixels, as a (h, w) array)."""
+    from .builder import AMBIENT_KEY, emitters, film_dict, led_key, sampler_dict
+    spp = int(spp or scene.render.spp)
+    on = {led_key(int(i)) for i in (range(scene.leds.n) if leds is None else leds)}
+    if ambient:
+        on.add(AMBIENT_KEY)
+    keys = [e.key for e in emitters(scene) if e.key in on]
+    shape = (camera.height, camera.width) if crop is None else (int(crop[3]), int(crop[2]))
+    if not keys:
+        return np.zeros(shape, dtype=np.float32)
+    r = _renderer(scene, camera)
+    with r.lock:
+        sensor = None
+        if crop is not None:     # (Mitsuba compiles each crop offset anew: for references only)
+            sensor = r.mi.load_dict(r.sp.sensor_dict(
+                camera, pose, film_dict(camera.width, camera.height, crop), sampler_dict(1)))
+        r.set_pose(pose)
+        r.set_emission({k: 0 for k in keys})
+        img = r.render(spp=spp, seed=seed_int(scene.seed, "render", pose.pose_id, seed_key),
+                       sensor=sensor)
+    return np.ascontiguousarray(img[..., 0])
+
+
+# --------------------------------------------------------------------------------- EXR files
+def exr_bytes(layer: np.ndarray) -> bytes:
+    """A (H, W) float32 radiance layer as the bytes of a single-channel (Y) float32 OpenEXR file
+    (ZIP-compressed, written by Mitsuba's Bitmap; the same layer gives the same bytes)."""
+    setup_variant()
+    import mitsuba as mi
+    a = np.ascontiguousarray(layer, dtype=np.float32)
+    if a.ndim != 2:
+        raise ValueError(f"a layer is (H, W), got shape {a.shape}")
+    stream = mi.MemoryStream()
+    mi.Bitmap(a, mi.Bitmap.PixelFormat.Y).write(stream, mi.Bitmap.FileFormat.OpenEXR)
+    return bytes(stream.raw_buffer())
+
+
+def read_exr(data: bytes | str | Any) -> np.ndarray:
+    """The (H, W) float32 layer of an EXR file written by :func:`exr_bytes` (bytes or a path)."""
+    setup_variant()
+    import mitsuba as mi
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        with open(data, "rb") as fh:
+            data = fh.read()
+    stream = mi.MemoryStream()
+    stream.write(bytes(data))
+    stream.seek(0)
+    a = np.array(mi.Bitmap(stream, mi.Bitmap.FileFormat.OpenEXR), dtype=np.float32)
+    return a[..., 0] if a.ndim == 3 else a

@@ -1,0 +1,177 @@
+"""The Mitsuba scene of a :class:`benchmark.scene.Scene`.
+
+The room is a closed box of six inward-facing rectangles (floor, four walls, ceiling), grey
+diffuse with the reflectances of ``room.materials``.  Each LED is a downward-facing disk at
+``leds.height_m`` with the ceiling's diffuse BSDF and an area emitter; the optional ambient
+fixture (``room.ambient.type == 'fixture'``) is another such disk.  Every disk is present in every
+render (a dark LED is physically a piece of ceiling; with the ceiling's BSDF it is exactly that),
+so all renders of a scene share one geometry and one compiled kernel, and the layers add up.
+
+Which emitters shine in a render, and in which RGB channel, is set through
+:func:`mitsuba.traverse` (:func:`set_emission`): an emitter that is not carried gets radiance 0
+*and* sampling weight 0, so that next-event estimation spends no samples on it.
+
+The ceiling plane: an LED's emitting surface is usually *on* the ceiling (``height_m`` equal to
+the room height).  Two coplanar surfaces would z-fight, so the ceiling rectangle is raised by
+:data:`CEILING_GAP_M` above the highest disk (the walls grow with it).  The LED geometry, which is
+the ground truth, is never moved.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..scene import AmbientFixture, Scene, SceneError, led_radiance
+
+CEILING_GAP_M = 1e-4
+AMBIENT_KEY = "ambient"
+
+
+@dataclass(frozen=True)
+class Emitter:
+    key: str                 # Mitsuba shape id: 'led_003' or 'ambient'
+    center: np.ndarray       # (3,) disk centre, world
+    radius: float
+    radiance: float          # W m^-2 sr^-1 when on
+
+
+def led_key(i: int) -> str:
+    return f"led_{i:03d}"
+
+
+def emitters(scene: Scene) -> list[Emitter]:
+    """The LEDs (ids 0..n-1 in order) then, where present, the ambient fixture."""
+    L = scene.leds
+    r = L.shape.radius_m
+    rad = led_radiance(L.luminous_flux_lm, r)
+    out = [Emitter(led_key(i), p, r, rad) for i, p in enumerate(scene.led_positions())]
+    amb = scene.room.ambient
+    if isinstance(amb, AmbientFixture):
+        z = scene.room.size_m[2]
+        fix = Emitter(AMBIENT_KEY, np.array([*amb.center_m, z], dtype=float), amb.radius_m,
+                      led_radiance(amb.luminous_flux_lm, amb.radius_m))
+        for e in out:
+            if (abs(e.center[2] - z) < 1e-3
+                    and np.hypot(*(e.center[:2] - fix.center[:2])) < e.radius + fix.radius):
+                raise SceneError(f"room.ambient: the fixture overlaps LED {e.key[4:].lstrip('0') or 0}"
+                                 " on the ceiling")
+        out.append(fix)
+    return out
+
+
+def _mi(scene: Scene):
+    """Mitsuba, with the scene's variant set (once per process)."""
+    from .variant import setup_variant
+    setup_variant(scene.render.variant)
+    import mitsuba as mi
+    return mi
+
+
+def ceiling_height(scene: Scene) -> float:
+    H = scene.room.size_m[2]
+    top = max(e.center[2] for e in emitters(scene))
+    return max(H, top + CEILING_GAP_M) if top > H - CEILING_GAP_M else H
+
+
+def _frame(center, normal, u, su, sv) -> list[list[float]]:
+    """4x4 to_world of a unit shape in the xy plane: its +z goes to ``normal``, +x to ``u``."""
+    n = np.asarray(normal, dtype=float)
+    u = np.asarray(u, dtype=float)
+    v = np.cross(n, u)
+    M = np.eye(4)
+    M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = u * su, v * sv, n, center
+    return M.tolist()
+
+
+def _diffuse(rho: float) -> dict:
+    return {"type": "diffuse", "reflectance": {"type": "uniform", "value": float(rho)}}
+
+
+def room_shapes(scene: Scene) -> dict:
+    mi = _mi(scene)
+    W, D, _ = scene.room.size_m
+    Hc = ceiling_height(scene)
+    m = scene.room.materials
+    T = mi.ScalarTransform4f
+    rect = lambda c, n, u, su, sv, rho: {  # noqa: E731
+        "type": "rectangle", "to_world": T(_frame(c, n, u, su, sv)), "bsdf": _diffuse(rho)}
+    ex, ey, ez = np.eye(3)
+    return {
+        "floor": rect([W / 2, D / 2, 0.0], ez, ex, W / 2, D / 2, m.floor.reflectance),
+        "ceiling": rect([W / 2, D / 2, Hc], -ez, ex, W / 2, D / 2, m.ceiling.reflectance),
+        "wall_x0": rect([0.0, D / 2, Hc / 2], ex, ey, D / 2, Hc / 2, m.walls.reflectance),
+        "wall_x1": rect([W, D / 2, Hc / 2], -ex, ey, D / 2, Hc / 2, m.walls.reflectance),
+        "wall_y0": rect([W / 2, 0.0, Hc / 2], ey, ex, W / 2, Hc / 2, m.walls.reflectance),
+        "wall_y1": rect([W / 2, D, Hc / 2], -ey, ex, W / 2, Hc / 2, m.walls.reflectance),
+    }
+
+
+def emitter_shapes(scene: Scene) -> dict:
+    mi = _mi(scene)
+    rho = scene.room.materials.ceiling.reflectance
+    out = {}
+    for e in emitters(scene):
+        out[e.key] = {
+            "type": "disk",
+            "to_world": mi.ScalarTransform4f(_frame(e.center, [0, 0, -1], [1, 0, 0], e.radius,
+                                                    e.radius)),
+            "bsdf": _diffuse(rho),
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [0.0, 0.0, 0.0]},
+                        "sampling_weight": 1.0},
+        }
+    return out
+
+
+def film_dict(width: int, height: int, crop: tuple[int, int, int, int] | None = None) -> dict:
+    """float32 RGB ``hdrfilm`` with a box filter; ``crop`` = (x0, y0, w, h) in pixels."""
+    f = {"type": "hdrfilm", "width": int(width), "height": int(height),
+         "pixel_format": "rgb", "component_format": "float32",
+         "rfilter": {"type": "box"}, "sample_border": False}
+    if crop is not None:
+        x0, y0, w, h = (int(v) for v in crop)
+        f.update(crop_offset_x=x0, crop_offset_y=y0, crop_width=w, crop_height=h)
+    return f
+
+
+def sampler_dict(spp: int) -> dict:
+    """Stratified (a jittered square grid per pixel and dimension pair, randomly permuted),
+    seeded per render through ``mi.render(seed=...)``.  Counts must be squares: the renderer
+    splits other counts into passes (:func:`.windows.spp_passes`).  (``multijitter`` samples
+    equally well but costs ~1.7x as much per sample here.)"""
+    return {"type": "stratified", "sample_count": int(spp)}
+
+
+def integrator_dict(max_depth: int, hide_emitters: bool = False) -> dict:
+    return {"type": "path", "max_depth": int(max_depth), "hide_emitters": bool(hide_emitters)}
+
+
+def windows_exact(spp: int) -> bool:
+    from .windows import sampler_exact
+    return sampler_exact(int(spp))
+
+
+def scene_dict(scene: Scene, camera, pose, *, spp: int | None = None,
+               crop: tuple[int, int, int, int] | None = None) -> dict:
+    """The full Mitsuba scene dict: room, every emitter disk (all dark), the distorted camera."""
+    from .sensor_plugin import sensor_dict
+    spp = int(spp or scene.render.spp)
+    d = {"type": "scene",
+         "integrator": integrator_dict(scene.render.max_depth),
+         "sensor": sensor_dict(camera, pose, film_dict(camera.width, camera.height, crop),
+                               sampler_dict(spp if windows_exact(spp) else 1))}
+    d.update(room_shapes(scene))
+    d.update(emitter_shapes(scene))
+    return d
+
+
+def set_emission(params, scene: Scene, channels: dict[str, int]) -> None:
+    """Light the emitters in ``channels`` (key → RGB channel 0..2); every other one goes dark
+    and is never sampled.  Several emitters may share a channel (e.g. an all-on render)."""
+    for e in emitters(scene):
+        rgb = [0.0, 0.0, 0.0]
+        c = channels.get(e.key)
+        if c is not None:
+            rgb[c] = e.radiance
+        params[f"{e.key}.emitter.radiance.value"] = rgb
+        params[f"{e.key}.emitter.sampling_weight"] = 1.0 if c is not None else 0.0

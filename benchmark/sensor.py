@@ -1,0 +1,395 @@
+"""The camera's sensor: rolling-shutter composition of radiance layers, the EMVA 1288 linear model,
+an optional phone ISP, and image encoding.
+
+Chain (one pixel, one frame), with the units of DESIGN.md:
+
+1. radiance L (W m⁻² sr⁻¹) → image-plane irradiance ``E = L · π / (4 N²) · cos⁴ θ``
+   (N the f-number, θ the pixel's field angle from :meth:`Camera.field_cos`, distortion included);
+2. mean photons ``μ_p = E · A_pix · t_exp / (h c / λ̄)``; electrons ``μ_e = QE · μ_p · (1 + PRNU_map)``
+   (PRNU fixed per camera: a seeded normal map with standard deviation ``prnu``);
+3. shot noise Poisson(μ_e), dark current Poisson(``dark_current_e_per_s`` · t_exp), DSNU (a fixed
+   per-pixel offset in e⁻, seeded, standard deviation ``dsnu_e``), read noise Normal(0, ``read_noise_e``);
+4. full-well clip, with the excess charge blooming into the neighbouring pixels along the readout
+   direction (``readout: rows`` → up and down the columns, ``columns`` → along the rows): at each
+   step a saturated pixel hands a quarter of its excess to each of its two neighbours and its
+   anti-blooming drain takes the other half (a chosen, leaky model: streaks grow only with the
+   logarithm of the over-exposure);
+5. gain (DN/e⁻), black level, quantisation (rounding) and clipping to ``bit_depth``.
+
+The pixel is always the camera file's pixel: ``scale`` (a render at reduced resolution) changes how
+finely the image is sampled, not how much light a pixel collects, so exposure, saturation and noise
+look the same at every scale.
+
+ISP (optional, after the raw stage, when ``bayer``, ``gamma ≠ 1``, a white balance ≠ 1 or
+``output: jpeg``): black-level subtraction, RGGB mosaic + OpenCV demosaic (the layers are
+monochrome, so the three colour sites see the same signal: the mosaic contributes demosaicing
+artefacts and per-channel white-balance gains), white balance, gamma curve ``y = x^(1/γ)``, and
+either 16-bit (``png16``) or 8-bit (``jpeg``) output; the JPEG compression itself happens in
+:func:`encode`.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import cv2
+import numpy as np
+
+from .camera import Camera
+from .occ import led_waveforms, line_weights
+from .scene import PHOTON_ENERGY_J, CameraSpec, SensorSpec, rng as scene_rng
+
+BLOOM_SHARE = 0.25      # of a saturated pixel's excess, to each neighbour per step (chosen)
+BLOOM_STEPS = 24
+
+
+def _camera_seed(spec: CameraSpec) -> int:
+    """Seed of a camera's fixed patterns (PRNU, DSNU): one camera model, one physical sensor."""
+    h = hashlib.blake2b(repr(("sensor-pattern", spec.name, tuple(spec.resolution_px))).encode(),
+                        digest_size=8).digest()
+    return int.from_bytes(h, "little") % (1 << 62)
+
+
+def needs_isp(s: SensorSpec) -> bool:
+    return bool(s.bayer or s.gamma != 1.0 or tuple(s.white_balance) != (1.0, 1.0, 1.0)
+                or s.output == "jpeg")
+
+
+@dataclass(eq=False)
+class Sensor:
+    spec: SensorSpec
+    camera: Camera
+    pixel_area_m2: float
+    pattern_seed: int
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    # -------------------------------------------------------------------------- construction
+    @classmethod
+    def from_spec(cls, camera_spec: CameraSpec, scale: float = 1.0, seed: int | None = None) -> "Sensor":
+        """The sensor of ``camera_spec`` at render ``scale``; ``seed`` fixes the PRNU/DSNU patterns
+        (default: derived from the camera's name and resolution, so one camera model is one sensor)."""
+        pw, ph = (p * 1e-3 for p in camera_spec.pixel_size_mm)
+        return cls(spec=camera_spec.sensor, camera=Camera.from_spec(camera_spec, scale),
+                   pixel_area_m2=pw * ph,
+                   pattern_seed=_camera_seed(camera_spec) if seed is None else int(seed))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.camera.height, self.camera.width)
+
+    @property
+    def max_dn(self) -> int:
+        return (1 << self.spec.bit_depth) - 1
+
+    @property
+    def saturation_dn(self) -> int:
+        """Raw DN of a pixel at full well (or the ADC's top, whichever comes first)."""
+        s = self.spec
+        return int(min(self.max_dn, math.floor(s.full_well_e * s.gain_dn_per_e + s.black_level_dn + 0.5)))
+
+    @property
+    def electrons_per_radiance(self) -> float:
+        """Mean photo-electrons per (W m⁻² sr⁻¹) for an on-axis pixel (no PRNU)."""
+        s = self.spec
+        return (math.pi / (4 * s.f_number ** 2) * self.pixel_area_m2 * s.exposure_s
+                / PHOTON_ENERGY_J * s.quantum_efficiency)
+
+    @property
+    def falloff(self) -> np.ndarray:
+        """cos⁴ θ per pixel, (H, W) float64 (θ through the exact inverse lens model)."""
+        if "falloff" not in self._cache:
+            self._cache["falloff"] = _falloff(self.camera)
+        return self._cache["falloff"]
+
+    @property
+    def prnu_map(self) -> np.ndarray:
+        """1 + PRNU: the fixed per-pixel gain (seeded by the camera)."""
+        if "prnu" not in self._cache:
+            self._cache["prnu"] = 1.0 + self.spec.prnu * _pattern(self.pattern_seed, "prnu", self.shape)
+        return self._cache["prnu"]
+
+    @property
+    def dsnu_map(self) -> np.ndarray:
+        """DSNU: the fixed per-pixel dark offset in e⁻ (seeded by the camera)."""
+        if "dsnu" not in self._cache:
+            self._cache["dsnu"] = self.spec.dsnu_e * _pattern(self.pattern_seed, "dsnu", self.shape)
+        return self._cache["dsnu"]
+
+    # ------------------------------------------------------------------------------- capture
+    def mean_electrons(self, radiance_hw: np.ndarray) -> np.ndarray:
+        """Expected photo-electrons per pixel (PRNU included, before any noise)."""
+        L = np.asarray(radiance_hw, dtype=np.float64)
+        if L.shape != self.shape:
+            raise ValueError(f"radiance has shape {L.shape}, the sensor is {self.shape} (H, W)")
+        if not np.all(np.isfinite(L)) or L.min() < 0:
+            raise ValueError("radiance must be finite and non-negative")
+        return np.maximum(L * (self.electrons_per_radiance * self.falloff) * self.prnu_map, 0.0)
+
+    def capture_raw(self, radiance_hw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The raw frame (EMVA 1288 stages 1–5), uint16 DN."""
+        s = self.spec
+        mu = self.mean_electrons(radiance_hw)
+        e = rng.poisson(mu).astype(np.float64)
+        dark_mu = s.dark_current_e_per_s * s.exposure_s
+        if dark_mu > 0:
+            e += rng.poisson(dark_mu, size=e.shape)
+        e += self.dsnu_map
+        if s.read_noise_e > 0:
+            e += rng.normal(0.0, s.read_noise_e, size=e.shape)
+        if s.blooming:
+            e = bloom(e, s.full_well_e, axis=0 if s.readout == "rows" else 1)
+        e = np.minimum(e, s.full_well_e)
+        dn = np.floor(e * s.gain_dn_per_e + s.black_level_dn + 0.5)
+        return np.clip(dn, 0, self.max_dn).astype(np.uint16)
+
+    def isp(self, raw: np.ndarray) -> np.ndarray:
+        """Phone ISP on a raw frame: → (H, W) or (H, W, 3) uint16 (png16) or uint8 (jpeg)."""
+        s = self.spec
+        white = float(self.saturation_dn)
+        black = float(s.black_level_dn)
+        x = (raw.astype(np.float32) - black) / max(white - black, 1.0)
+        x = np.clip(x, 0.0, 1.0)
+        if s.bayer:
+            mosaic = np.round(x * 65535.0).astype(np.uint16)
+            rgb = cv2.cvtColor(mosaic, cv2.COLOR_BayerRGGB2RGB).astype(np.float32) / 65535.0
+            x = rgb * np.asarray(s.white_balance, dtype=np.float32)[None, None, :]
+        elif tuple(s.white_balance) != (1.0, 1.0, 1.0):
+            x = x * float(s.white_balance[1])           # a monochrome sensor: green's gain
+        x = np.clip(x, 0.0, 1.0)
+        if s.gamma != 1.0:
+            x = np.power(x, 1.0 / s.gamma, dtype=np.float32)
+        if s.output == "jpeg":
+            return np.round(x * 255.0).astype(np.uint8)
+        return np.round(x * self.max_dn).astype(np.uint16)
+
+    def capture(self, radiance_hw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Radiance (H, W) in W m⁻² sr⁻¹ → the camera's output image in DN (see the module doc)."""
+        raw = self.capture_raw(radiance_hw, rng)
+        return self.isp(raw) if needs_isp(self.spec) else raw
+
+
+_FALLOFF_CACHE: dict = {}
+_PATTERN_CACHE: dict = {}
+FALLOFF_STEP = 16     # cos⁴θ is smooth: exact on a coarse grid, bilinear in between
+
+
+def _falloff(cam: Camera) -> np.ndarray:
+    key = (cam.K.tobytes(), cam.dist.tobytes(), cam.width, cam.height)
+    hit = _FALLOFF_CACHE.get(key)
+    if hit is not None:
+        return hit
+    W, H = cam.width, cam.height
+    # bilinear error ≈ (step / f)² / 2 relative: keep it below 1e-5
+    st = int(min(FALLOFF_STEP, np.floor(0.0045 * min(cam.fx, cam.fy))))
+    if st <= 1 or W * H <= 250_000:
+        out = cam.field_cos().astype(np.float64) ** 4
+    else:
+        gx = np.arange(-1, (W - 1) // st + 3) * float(st)
+        gy = np.arange(-1, (H - 1) // st + 3) * float(st)
+        u, v = np.meshgrid(gx, gy)
+        xn = cam.undistort_normalized(np.stack([u, v], axis=-1))
+        coarse = (1.0 / (1.0 + (xn ** 2).sum(-1))) ** 2                  # cos⁴ = 1/(1+r²)²
+        # separable bilinear weights in float64 (exact grid nodes; the error is O(step² θ''))
+        fx = np.arange(W) / st + 1.0
+        fy = np.arange(H) / st + 1.0
+        ix, iy = np.floor(fx).astype(np.intp), np.floor(fy).astype(np.intp)
+        tx, ty = (fx - ix)[None, :], (fy - iy)[:, None]
+        c = coarse
+        top = c[iy][:, ix] * (1 - tx) + c[iy][:, ix + 1] * tx
+        bot = c[iy + 1][:, ix] * (1 - tx) + c[iy + 1][:, ix + 1] * tx
+        out = top * (1 - ty) + bot * ty
+    if len(_FALLOFF_CACHE) >= 4:
+        _FALLOFF_CACHE.pop(next(iter(_FALLOFF_CACHE)))
+    _FALLOFF_CACHE[key] = out
+    return out
+
+
+def _pattern(seed: int, what: str, shape: tuple[int, int]) -> np.ndarray:
+    """A fixed standard-normal map per (camera seed, purpose, shape); float32 storage."""
+    key = (seed, what, tuple(shape))
+    hit = _PATTERN_CACHE.get(key)
+    if hit is None:
+        hit = scene_rng(seed, what, tuple(shape)).standard_normal(shape, dtype=np.float32)
+        if len(_PATTERN_CACHE) >= 8:
+            _PATTERN_CACHE.pop(next(iter(_PATTERN_CACHE)))
+        _PATTERN_CACHE[key] = hit
+    return hit
+
+
+def bloom(e: np.ndarray, full_well: float, axis: int) -> np.ndarray:
+    """Spread charge above the full well to the neighbours along ``axis`` (leaky; see module doc)."""
+    over = e > full_well
+    if not over.any():
+        return e
+    e = np.array(e, dtype=np.float64, copy=True)
+    # only the lines (columns for axis 0) that hold excess charge take part
+    other = 1 - axis
+    lines = np.nonzero(over.any(axis=axis))[0]
+    sub = np.take(e, lines, axis=other)
+    for _ in range(BLOOM_STEPS):
+        ex = np.maximum(sub - full_well, 0.0)
+        if not ex.any():
+            break
+        sub = sub - ex
+        share = BLOOM_SHARE * ex
+        if axis == 0:
+            sub[1:] += share[:-1]
+            sub[:-1] += share[1:]
+        else:
+            sub[:, 1:] += share[:, :-1]
+            sub[:, :-1] += share[:, 1:]
+    if axis == 0:
+        e[:, lines] = sub
+    else:
+        e[lines, :] = sub
+    return e
+
+
+# ------------------------------------------------------------------------- rolling shutter
+def frame_start_time(rng: np.random.Generator) -> float:
+    """The frame's start time t0 (s): uniform over one second, far longer than any LED period."""
+    return float(rng.uniform(0.0, 1.0))
+
+
+def _get(obj: Any, name: str) -> Any:
+    return obj[name] if isinstance(obj, Mapping) else getattr(obj, name)
+
+
+def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = None,
+            rng: np.random.Generator | None = None, *, t0: float | None = None,
+            return_weights: bool = False):
+    """One frame's radiance: ``ambient + Σ_i w_i(line) · layer_i`` over the active LEDs.
+
+    ``layers``: anything with ``ambient`` (H, W) and ``leds`` {led_id: (H, W)} (``PoseLayers`` or a
+    mapping).  Inactive LEDs contribute nothing, not even reflections.  With rolling shutter, line s
+    (a row, or a column for ``readout: columns``) is exposed over
+    ``[t0 + s·line_time, t0 + s·line_time + exposure]`` and ``w_i`` is LED i's waveform mean over it
+    (:mod:`benchmark.occ`); ``line_time`` is the camera's ``row_time_s`` at the layers' resolution.
+    ``t0`` is drawn from ``rng`` (or, when ``rng`` is None, from the scene seed and ``frame_key``).
+    With ``return_weights`` it returns ``(radiance, {led_id: w}, t0)``.
+    """
+    ambient = np.asarray(_get(layers, "ambient"), dtype=np.float32)
+    led_layers = _get(layers, "leds")
+    H, W = ambient.shape
+    cam = scene.camera
+    s = cam.sensor
+    w0, h0 = cam.resolution_px
+    if s.readout == "rows":
+        n_lines, line_time = H, s.row_time_s * h0 / H
+    else:
+        n_lines, line_time = W, s.row_time_s * w0 / W
+    if t0 is None:
+        g = rng if rng is not None else scene_rng(scene.seed, "frame-t0", frame_key)
+        t0 = frame_start_time(g)
+    active = [int(i) for i in active_leds]
+    waves = led_waveforms(scene.leds.modulation, active, scene.seed)
+    out = ambient.astype(np.float32, copy=True)
+    weights = {}
+    for i in active:
+        if i not in led_layers:
+            raise KeyError(f"no layer for active LED {i}")
+        lay = np.asarray(led_layers[i], dtype=np.float32)
+        if lay.shape != (H, W):
+            raise ValueError(f"layer of LED {i} has shape {lay.shape}, ambient {(H, W)}")
+        w = line_weights(waves[i], n_lines, t0, line_time, s.exposure_s).astype(np.float32)
+        weights[i] = w
+        out += lay * (w[:, None] if s.readout == "rows" else w[None, :])
+    return (out, weights, t0) if return_weights else out
+
+
+# ------------------------------------------------------------------------------ calibration
+def photometric_calibration(camera_spec: CameraSpec, scale: float = 1.0) -> dict:
+    """How output values relate to radiance: the camera used as a photometer.
+
+    Contract (mean values, below saturation, no modulation):
+
+    * a pixel that sees radiance ``L`` (W m⁻² sr⁻¹) at field angle θ reads, in the *linear* domain,
+      ``black_level_dn + dn_per_radiance · L · cos⁴θ`` (± PRNU);
+    * the background-subtracted sum of a small source's blob (a detection's ``flux``) is
+      ``flux_per_intensity · I · cos θ / d²`` with ``I`` its radiant intensity towards the camera
+      (W sr⁻¹; a Lambertian disk of radiance L and area A seen at emission angle φ has I = L A cos φ)
+      and d its distance (m); this is ``dn_per_radiance · fx · fy``, scale included;
+    * ``linear`` is False when the output went through a gamma curve; then first linearise:
+      ``lin = black_level_dn + (white_dn − black_level_dn) · (out / out_max) ** gamma``.
+      Output values above ``saturation_dn`` (linear) are clipped.
+    * A modulated LED's blob is dimmer by its waveform's mean over the lines it covers (its duty).
+
+    ``dn_per_radiance`` is per camera-file pixel, so it does not change with ``scale``; the blob of
+    a source covers ``scale²`` times as many pixels, which ``flux_per_intensity`` includes.
+    """
+    sen = Sensor.from_spec(camera_spec, scale)
+    s = sen.spec
+    e_per_L = sen.electrons_per_radiance
+    out_scale = 1.0
+    isp = needs_isp(s)
+    if isp:
+        out_max = 255 if s.output == "jpeg" else sen.max_dn
+        out_scale = out_max / max(sen.saturation_dn - s.black_level_dn, 1.0) * float(s.white_balance[1])
+    dn_per_L = e_per_L * s.gain_dn_per_e * (out_scale if isp and s.gamma == 1.0 else 1.0)
+    black = 0.0 if isp else float(s.black_level_dn)
+    cam = sen.camera
+    return {
+        "dn_per_radiance": float(dn_per_L),
+        "flux_per_intensity": float(dn_per_L * cam.fx * cam.fy),
+        "electrons_per_radiance": float(e_per_L),
+        "gain_dn_per_e": float(s.gain_dn_per_e),
+        "black_level_dn": black,
+        "saturation_dn": float(255 if isp and s.output == "jpeg" else
+                               (sen.max_dn if isp else sen.saturation_dn)),
+        "linear": bool(s.gamma == 1.0),
+        "gamma": float(s.gamma),
+        "white_dn": float(sen.saturation_dn),
+        "raw_black_level_dn": float(s.black_level_dn),
+        "out_max": float(255 if s.output == "jpeg" else sen.max_dn),
+        "exposure_s": float(s.exposure_s),
+        "f_number": float(s.f_number),
+        "pixel_area_m2": float(sen.pixel_area_m2),
+        "photon_energy_j": float(PHOTON_ENERGY_J),
+    }
+
+
+# ---------------------------------------------------------------------------------- encoding
+def extension(sensor_spec: SensorSpec) -> str:
+    return ".jpg" if sensor_spec.output == "jpeg" else ".png"
+
+
+def encode(dn: np.ndarray, sensor_spec: SensorSpec) -> bytes:
+    """The image file's bytes: 16-bit PNG (``png16``) or baseline JPEG at ``jpeg_quality``."""
+    img = np.asarray(dn)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    if sensor_spec.output == "jpeg":
+        if img.dtype != np.uint8:
+            img = np.clip(img, 0, 255).astype(np.uint8)
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(sensor_spec.jpeg_quality),
+                                             cv2.IMWRITE_JPEG_OPTIMIZE, 0])
+    else:
+        ok, buf = cv2.imencode(".png", img.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    if not ok:
+        raise ValueError("OpenCV could not encode the image")
+    return buf.tobytes()
+
+
+def decode(data: bytes | bytearray | str | Path) -> np.ndarray:
+    """An image file (path or bytes) → (H, W) or (H, W, 3) RGB array, its own dtype."""
+    name = "<bytes>"
+    if isinstance(data, (str, Path)):
+        name = str(data)
+        try:
+            data = Path(data).read_bytes()
+        except OSError as exc:
+            raise ValueError(f"{name}: cannot read image: {exc.strerror or exc}") from None
+    buf = np.frombuffer(bytes(data), dtype=np.uint8)
+    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+    if img is None:
+        raise ValueError(f"{name}: not a readable image (PNG or JPEG expected)")
+    if img.ndim == 3:
+        if img.shape[2] == 4:
+            img = img[:, :, :3]
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        if np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 1], img[..., 2]):
+            img = np.ascontiguousarray(img[..., 0])
+    return img
