@@ -45,7 +45,7 @@ K_SIGMA = 6.0
 REL_THRESHOLD = 0.08
 MIN_AREA = 3
 MAX_COMPONENTS = 4000
-FIT_MAX_PIXELS = 30000       # larger blobs are fitted on a band around the edge only
+FIT_MAX_PIXELS = 6000        # larger blobs are fitted on a band around the edge only
 STRIPE_MIN_VARIATION = 0.05  # line-gain variation (relative) above which a blob counts as striped
 _DEBUG: list | None = None   # set to a list to collect per-blob internals (development aid)
 
@@ -162,8 +162,11 @@ def segment(img: np.ndarray, threshold: float, aspect: float = 1.0,
     comp = np.arange(1, n)
     big = stats[:, 4] >= MIN_AREA          # specks of noise take no part (and cannot snowball)
     if peak_min is not None and big.any():
-        from scipy import ndimage
-        peaks = np.asarray(ndimage.maximum(img, labels, comp[big]))
+        bi_ = np.nonzero(big)[0]
+        peaks = np.empty(len(bi_))
+        for j, k in enumerate(bi_):
+            x, y, w, h = stats[k, :4]
+            peaks[j] = img[y:y + h, x:x + w][labels[y:y + h, x:x + w] == comp[k]].max()
         keep = np.zeros(len(comp), bool)
         keep[np.nonzero(big)[0][peaks >= peak_min]] = True
         # faint pieces survive only next to a bright one (a dim stripe band, a cap of its disk)
@@ -286,8 +289,8 @@ def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: 
         xs_.append(0.1)
     p0 = np.array(p0, dtype=float)
     try:
-        sol = least_squares(resid, p0, method="trf", x_scale=np.array(xs_),
-                            diff_step=1e-4, max_nfev=200, ftol=1e-7, xtol=1e-7)
+        sol = least_squares(resid, p0, method="lm", x_scale=np.array(xs_),
+                            diff_step=1e-4, max_nfev=400, ftol=1e-7, xtol=1e-7)
         p = sol.x
         ok = bool(sol.status >= 0)       # 0: evaluation budget spent; the sanity check decides
     except Exception:
@@ -427,8 +430,8 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
         rec.append(dict(x0=x0, y0=y0, I=I, m=m, dil=dil, sat=satm, region=region, pieces=bl.pieces,
                         area=int(bl.mask.sum()), an=an))
     decided = [a for a in axes if a is not None]
-    consensus = (0 if decided.count(0) >= decided.count(1) else 1) if decided else (
-        0 if True else 1)
+    # every blob of one photo has its stripes across the same axis (rows by default)
+    consensus = 0 if decided.count(0) >= decided.count(1) else 1
 
     out = dict(u=[], v=[], area=[], flux=[], sat=[], prof=[], chord=[], striped=[], radius=[])
     for r_, ax in zip(rec, axes):
@@ -478,8 +481,8 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
             radius = max(fit.a, fit.b)
         else:
             u, v = um, vm
-            area = r_["area"]
-            radius = math.sqrt(r_["area"] / math.pi)
+            area = math.pi * fit.a * fit.b if fit.ok else r_["area"]
+            radius = math.sqrt(area / math.pi)
         out["u"].append(u + r_["x0"])
         out["v"].append(v + r_["y0"])
         out["area"].append(float(area))

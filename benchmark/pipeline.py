@@ -197,8 +197,10 @@ def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> p
     from .sensor import decode
 
     _, led_pixels = ds.truth() if mode == "oracle" else (None, None)
-    sensor = ds.scene.camera.sensor
-    sat = (2 ** sensor.bit_depth - 1) if sensor.output == "png16" else 255
+    photometric = ds.camera_json.get("photometric", {})
+    # After an ISP (Bayer, gamma, JPEG) the black level is already subtracted from the output.
+    black = float(photometric.get("black_level_dn", ds.scene.camera.sensor.black_level_dn))
+    sat = photometric.get("saturation_dn")
     rows = []
     for fr in tqdm(list(ds.frames.itertuples(index=False)), desc="detect", unit="frame",
                    disable=not progress, leave=False):
@@ -207,8 +209,9 @@ def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> p
         if led_pixels is not None:
             lp = led_pixels[(led_pixels.frame_id == fr.frame_id) & (led_pixels.visible == 1)]
             expected = {int(r.led_id): (float(r.u_px), float(r.v_px)) for r in lp.itertuples()}
-        d = detect(img, ds.camera, ds.leds, black_level=sensor.black_level_dn, saturation_dn=sat,
-                   mode=mode, expected=expected, row_time_s=ds.camera.row_time_s)
+        d = detect(img, ds.camera, ds.leds, black_level=black, saturation_dn=sat, mode=mode,
+                   expected=expected, row_time_s=ds.camera.row_time_s,
+                   modulation=ds.scene.leds.modulation)
         for i in range(len(d)):
             rows.append({"frame_id": int(fr.frame_id), "led_id": int(d.led_id[i]), "u_px": float(d.u[i]),
                          "v_px": float(d.v[i]), "area_px": float(d.area[i]), "flux": float(d.flux[i]),

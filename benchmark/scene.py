@@ -8,7 +8,9 @@ and the reason.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -38,6 +40,10 @@ def led_radiance(luminous_flux_lm: float, radius_m: float) -> float:
 MAX_PIXELS = 64_000_000
 MAX_LEDS = 4096
 MAX_POSES = 1_000_000
+ROOM_SIDE_M = (0.1, 1000.0)        # a room side outside this range is a typo (cm for m, ...)
+MIN_LED_RADIUS_M = 5e-4            # smaller emitters overflow float32 radiance at any real flux
+MAX_FLUX_LM = 1e6                  # a stadium floodlight; more is a typo
+MIN_CLEARANCE_M = 0.01             # the camera stays at least this far below the LEDs
 
 
 class SceneError(ValueError):
@@ -56,6 +62,9 @@ class Strict(BaseModel):
 
 
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+RoomSide = Annotated[float, Field(ge=ROOM_SIDE_M[0], le=ROOM_SIDE_M[1], allow_inf_nan=False)]
+Flux = Annotated[float, Field(gt=0, le=MAX_FLUX_LM, allow_inf_nan=False)]
+Radius = Annotated[float, Field(ge=MIN_LED_RADIUS_M, le=10.0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Float = Annotated[float, Field(allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
@@ -81,15 +90,15 @@ class AmbientFixture(Strict):
 
     type: Literal["fixture"]
     center_m: tuple[Float, Float]
-    radius_m: PosFloat = 0.1
-    luminous_flux_lm: PosFloat = 1000.0
+    radius_m: Radius = 0.1
+    luminous_flux_lm: Flux = 1000.0
 
 
 Ambient = Annotated[Union[AmbientNone, AmbientFixture], Field(discriminator="type")]
 
 
 class Room(Strict):
-    size_m: tuple[PosFloat, PosFloat, PosFloat]
+    size_m: tuple[RoomSide, RoomSide, RoomSide]
     materials: Materials = Materials()
     ambient: Ambient = AmbientNone(type="none")
 
@@ -113,7 +122,7 @@ Layout = Annotated[Union[GridLayout, ListLayout], Field(discriminator="type")]
 
 class DiskShape(Strict):
     type: Literal["disk"]
-    radius_m: PosFloat
+    radius_m: Radius
 
 
 class ModNone(Strict):
@@ -143,9 +152,9 @@ class Leds(Strict):
     layout: Layout
     height_m: PosFloat
     shape: DiskShape
-    luminous_flux_lm: PosFloat
+    luminous_flux_lm: Flux
     activation_order: list[Annotated[int, Field(ge=0)]] | None = None
-    counts: list[Annotated[int, Field(ge=1)]] | None = None
+    counts: list[Annotated[int, Field(ge=1)]] | None = Field(default=None, min_length=1)
     modulation: Modulation = ModNone(type="none")
 
     def positions_xy(self) -> np.ndarray:
@@ -168,8 +177,13 @@ class Leds(Strict):
         if n > MAX_LEDS:
             raise ValueError(f"{n} LEDs is more than the {MAX_LEDS} supported")
         order = self.activation_order
+        if order is not None and len(set(order)) != len(order):
+            dup = next(i for i in order if order.count(i) > 1)
+            raise ValueError(f"activation_order: LED id {dup} appears twice")
         if order is not None and sorted(order) != list(range(n)):
             raise ValueError(f"activation_order: must be a permutation of the LED ids 0..{n - 1}")
+        if self.counts is not None and len(set(self.counts)) != len(self.counts):
+            raise ValueError("counts: an LED count appears twice")
         for k in self.counts or []:
             if k > n:
                 raise ValueError(f"counts: {k} is more than the {n} LEDs of the layout")
@@ -284,6 +298,14 @@ class RandomPoses(Strict):
     tilt_deg: tuple[NonNegFloat, NonNegFloat] = (0.0, 0.0)
     yaw_deg: tuple[Float, Float] = (-180.0, 180.0)
 
+    @model_validator(mode="after")
+    def _ranges(self) -> "RandomPoses":
+        for key in ("x_m", "y_m", "z_m", "tilt_deg", "yaw_deg"):
+            lo, hi = getattr(self, key)
+            if lo > hi:
+                raise ValueError(f"{key}: [{lo:g}, {hi:g}] is not a range (low above high)")
+        return self
+
 
 Poses = Annotated[Union[GridPoses, RandomPoses], Field(discriminator="type")]
 
@@ -345,7 +367,7 @@ class Scene(Strict):
             boxes = [("x_m", *sorted(P.x_m), W), ("y_m", *sorted(P.y_m), D),
                      ("z_m", *sorted(P.z_m), L.height_m)]
         for key, lo, hi, top in boxes:
-            if lo < 0 or hi > top or (key == "z_m" and hi >= top):
+            if lo < 0 or hi > top or (key == "z_m" and hi > top - MIN_CLEARANCE_M):
                 raise ValueError(f"poses.{key}: camera at {lo:g}..{hi:g} m is outside the room "
                                  f"(0..{top:g} m{' and below the LEDs' if key == 'z_m' else ''})")
         amb = self.room.ambient
@@ -353,6 +375,11 @@ class Scene(Strict):
             x, y = amb.center_m
             if not (0 <= x <= W and 0 <= y <= D):
                 raise ValueError("room.ambient.center_m: the fixture is outside the room")
+            if abs(L.height_m - H) < 1e-3:     # on the ceiling with the LEDs: must not overlap one
+                d = np.hypot(*(L.positions_xy() - np.array([x, y])).T)
+                if d.min() < L.shape.radius_m + amb.radius_m:
+                    raise ValueError(f"room.ambient: the fixture overlaps LED {int(d.argmin())} on "
+                                     "the ceiling")
         return self
 
     # Convenience views ---------------------------------------------------------------------
@@ -380,27 +407,67 @@ def format_validation_error(err: ValidationError, source: str) -> str:
         msg = "required key is missing"
     inp = e.get("input")
     if e["type"] not in ("missing", "extra_forbidden") and isinstance(inp, (int, float, str)):
-        msg += f" (got {inp!r})"
+        got = repr(inp)
+        msg += f" (got {got if len(got) <= 60 else got[:57] + '...'})"
+    msg = " ".join(msg.split())         # one line, whatever the message
     more = len(err.errors()) - 1
     # model-level checks name their own key at the start of the message
     head = f"{source}: {key}: {msg}" if key else f"{source}: {msg}"
     return head + (f" [+{more} more]" if more else "")
 
 
+MAX_FILE_BYTES = 1 << 20          # a scene or camera file larger than 1 MiB is not a scene file
+
+_FLOAT_RE = re.compile(r"""^[-+]?(?:[0-9][0-9_]*\.?[0-9_]*(?:[eE][-+]?[0-9]+)?|\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |\.(?:inf|Inf|INF)|[-+]\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""", re.X)
+
+
+class _Loader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` (no tag constructs an object, ever), plus: a key given twice is an error,
+    and ``1e-4`` is a float (YAML 1.2; YAML 1.1 would make it the string "1e-4")."""
+
+    def construct_mapping(self, node, deep=False):
+        seen: dict[Any, Any] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                hash(key)
+            except TypeError:
+                raise yaml.constructor.ConstructorError(
+                    None, None, "a mapping key must be a plain value", key_node.start_mark) from None
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} is given twice", key_node.start_mark)
+            seen[key] = True
+        return super().construct_mapping(node, deep=deep)
+
+
+# YAML 1.2 floats: replace the 1.1 float resolver (which needs a dot before an exponent).
+_Loader.yaml_implicit_resolvers = {
+    k: [(tag, r) for tag, r in v if tag != "tag:yaml.org,2002:float"]
+    for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_RE, list("-+0123456789."))
+
+
 def _read_yaml(path: Path) -> Any:
     try:
+        if path.is_file() and path.stat().st_size > MAX_FILE_BYTES:
+            raise SceneError(f"{path}: {path.stat().st_size} bytes is too large for a scene file "
+                             f"(at most {MAX_FILE_BYTES} bytes)")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise SceneError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"{path}: cannot read: {exc}") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise SceneError(f"{path}: malformed YAML{where}: {problem}") from None
+    except RecursionError:
+        raise SceneError(f"{path}: malformed YAML: nested too deeply") from None
 
 
 def camera_preset(name: str) -> dict:
@@ -441,8 +508,15 @@ def scene_from_dict(data: Any, source: str = "<scene>") -> Scene:
     if data.get("schema") != SCHEMA:
         raise SceneError(f"{source}: schema: must be {SCHEMA!r} (got {data.get('schema')!r})")
     data = resolve_camera(data)
+    # Validated as JSON, strictly: a number must be a number (not "450", not true), an integer an
+    # integer; lists stand for tuples.  Values YAML has but JSON lacks (dates, ...) become strings,
+    # so that they fail as the wrong type under their key.
     try:
-        return Scene.model_validate(data)
+        text = json.dumps(data, default=str, allow_nan=True)
+    except (TypeError, ValueError, RecursionError) as exc:
+        raise SceneError(f"{source}: not a scene: {exc}") from None
+    try:
+        return Scene.model_validate_json(text, strict=True)
     except ValidationError as err:
         raise SceneError(format_validation_error(err, source)) from None
 

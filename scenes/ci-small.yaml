@@ -10,7 +10,7 @@ room:
 leds:
   layout: {type: grid, rows: 3, cols: 3, pitch_m: [0.5, 0.5], center_m: [1.0, 1.0]}
   height_m: 2.2
-  shape: {type: disk, radius_m: 0.04}
+  shape: {type: disk, radius_m: 0.08}     # big enough for >= 3 stripe periods at 2 kHz
   luminous_flux_lm: 450
   activation_order: [0, 2, 6, 8, 4, 1, 7, 3, 5]
   counts: [4, 9]
@@ -27,7 +27,7 @@ camera:
   distortion: {k1: -0.12, k2: 0.03, p1: 0.001, p2: -0.0008, k3: 0.0}
   sensor: {exposure_s: 2.0e-5, f_number: 2.0, quantum_efficiency: 0.6, full_well_e: 6000,
            read_noise_e: 2.5, dark_current_e_per_s: 10, gain_dn_per_e: 0.17, bit_depth: 10,
-           prnu: 0.01, dsnu_e: 1.0, row_time_s: 2.0e-5, output: png16}
+           black_level_dn: 3, prnu: 0.01, dsnu_e: 1.0, row_time_s: 5.0e-5, output: png16}
 poses:
   type: grid
   x_m: {start: 0.7, stop: 1.3, num: 2}

@@ -104,16 +104,23 @@ def test_score_external_csv_like_a_builtin(ci_small_run, tmp_path):
 
 
 def _bad_cases(est):
-    lines = est.to_csv(index=False).splitlines()
-    cases = {
-        "header": ("frame,x_m,y_m,z_m,qw,qx,qy,qz,time_ms\n" + "\n".join(lines[1:]), "header"),
-        "type": ("\n".join([lines[0], lines[1].replace(lines[1].split(",")[1], "abc", 1)] + lines[2:]), "row 2, column x_m"),
-        "nan": ("\n".join([lines[0], lines[1]] + [lines[2].replace(lines[2].split(",")[2], "nan", 1)] + lines[3:]), "row 3, column y_m"),
-        "duplicate": ("\n".join(lines + [lines[1]]), "appears twice"),
-        "unknown": ("\n".join(lines + ["999," + ",".join(lines[1].split(",")[1:])]), "not a frame"),
-        "missing": ("\n".join(lines[:-1]), "no row for frame_id"),
+    def csv(df):
+        return df.to_csv(index=False).strip()
+
+    s = est.astype(str)
+    typ, nan = s.copy(), s.copy()
+    typ.loc[typ.index[0], "x_m"] = "abc"
+    nan.loc[nan.index[1], "y_m"] = "nan"
+    unknown = s.iloc[[0]].copy()
+    unknown["frame_id"] = "999"
+    return {
+        "header": (csv(s.rename(columns={"frame_id": "frame"})), "header"),
+        "type": (csv(typ), "row 2, column x_m"),
+        "nan": (csv(nan), "row 3, column y_m"),
+        "duplicate": (csv(pd.concat([s, s.iloc[[0]]])), "appears twice"),
+        "unknown": (csv(pd.concat([s, unknown])), "not a frame"),
+        "missing": (csv(s.iloc[:-1]), "no row for frame_id"),
     }
-    return cases
 
 
 @pytest.mark.parametrize("case", ["header", "type", "nan", "duplicate", "unknown", "missing"])

@@ -53,7 +53,7 @@ BAD = [
     ("unknown key", edit("room.colour", "blue"), "room.colour", "unknown key"),
     ("missing key", edit("leds.height_m", None, delete=True), "leds.height_m", "missing"),
     ("wrong type", edit("leds.luminous_flux_lm", "bright"), "leds.luminous_flux_lm", "number"),
-    ("negative size", edit("room.size_m", [2.0, -1.0, 2.2]), "room.size_m", "greater than 0"),
+    ("negative size", edit("room.size_m", [2.0, -1.0, 2.2]), "room.size_m", "greater than"),
     ("LED outside", edit("leds.layout.center_m", [5.0, 1.0]), "leds.layout", "outside the room"),
     ("camera outside", edit("poses.x_m", {"start": -1.0, "stop": 1.0, "num": 2}), "poses.x_m", "outside the room"),
     ("camera above LEDs", edit("poses.z_m", 2.5), "poses.z_m", "below the LEDs"),

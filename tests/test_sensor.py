@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from benchmark import sensor as S
-from benchmark.occ import SquareWave
-from benchmark.scene import (CameraSpec, SensorSpec, camera_preset, load_scene, rng,
+from benchmark.scene import (CameraSpec, SensorSpec, camera_preset, rng,
                              scene_from_dict, _read_yaml, SCENES_DIR, PHOTON_ENERGY_J)
 from benchmark.camera import Camera
 from benchmark.geometry import poses

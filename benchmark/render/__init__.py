@@ -38,7 +38,7 @@ from ..camera import Camera
 from ..geometry import Pose
 from ..scene import Scene, seed_int
 from . import windows
-from .variant import setup_variant
+from .variant import any_variant, setup_variant
 
 __all__ = ["PoseLayers", "render_pose", "render_naive", "setup_variant", "exr_bytes",
            "read_exr", "channel_groups", "clear_cache", "METHODS", "led_spp_of", "stats",
@@ -339,7 +339,7 @@ def render_naive(scene: Scene, camera: Camera, pose: Pose, *, leds=None, ambient
 def exr_bytes(layer: np.ndarray) -> bytes:
     """A (H, W) float32 radiance layer as the bytes of a single-channel (Y) float32 OpenEXR file
     (ZIP-compressed, written by Mitsuba's Bitmap; the same layer gives the same bytes)."""
-    setup_variant()
+    any_variant()
     import mitsuba as mi
     a = np.ascontiguousarray(layer, dtype=np.float32)
     if a.ndim != 2:
@@ -351,7 +351,7 @@ def exr_bytes(layer: np.ndarray) -> bytes:
 
 def read_exr(data: bytes | str | Any) -> np.ndarray:
     """The (H, W) float32 layer of an EXR file written by :func:`exr_bytes` (bytes or a path)."""
-    setup_variant()
+    any_variant()
     import mitsuba as mi
     if not isinstance(data, (bytes, bytearray, memoryview)):
         with open(data, "rb") as fh:

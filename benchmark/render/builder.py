@@ -142,24 +142,20 @@ def sampler_dict(spp: int) -> dict:
     return {"type": "stratified", "sample_count": int(spp)}
 
 
-def integrator_dict(max_depth: int, hide_emitters: bool = False) -> dict:
-    return {"type": "path", "max_depth": int(max_depth), "hide_emitters": bool(hide_emitters)}
-
-
-def windows_exact(spp: int) -> bool:
-    from .windows import sampler_exact
-    return sampler_exact(int(spp))
+def integrator_dict(max_depth: int) -> dict:
+    return {"type": "path", "max_depth": int(max_depth)}
 
 
 def scene_dict(scene: Scene, camera, pose, *, spp: int | None = None,
                crop: tuple[int, int, int, int] | None = None) -> dict:
     """The full Mitsuba scene dict: room, every emitter disk (all dark), the distorted camera."""
     from .sensor_plugin import sensor_dict
+    from .windows import sampler_exact
     spp = int(spp or scene.render.spp)
     d = {"type": "scene",
          "integrator": integrator_dict(scene.render.max_depth),
          "sensor": sensor_dict(camera, pose, film_dict(camera.width, camera.height, crop),
-                               sampler_dict(spp if windows_exact(spp) else 1))}
+                               sampler_dict(spp if sampler_exact(spp) else 1))}
     d.update(room_shapes(scene))
     d.update(emitter_shapes(scene))
     return d

@@ -96,3 +96,14 @@ def setup_variant(requested: str = "llvm_ad_rgb") -> str:
         sensor_plugin.register()
         _chosen[requested] = want
         return want
+
+
+def any_variant() -> str:
+    """The Mitsuba variant already set in this process, else :func:`setup_variant`'s default
+    (for helpers such as EXR I/O that work under any variant)."""
+    if "mitsuba" in sys.modules:
+        import mitsuba as mi
+        v = mi.variant()
+        if v:
+            return v
+    return setup_variant()

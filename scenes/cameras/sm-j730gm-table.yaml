@@ -18,6 +18,7 @@ sensor:                            # chosen (not stated): a typical small phone 
   dark_current_e_per_s: 10
   gain_dn_per_e: 0.17
   bit_depth: 10
+  black_level_dn: 3                # keeps the dark noise above zero; full well still lands at 1023
   prnu: 0.01
   dsnu_e: 1.0
   row_time_s: 1.0e-5
