@@ -17,6 +17,28 @@ EPILOG = """examples:
 exit codes: 0 success, 2 bad input (one line names the file, key or row), 1 internal error."""
 
 
+def _count(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be at least 1")
+    return v
+
+
+def _seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number > 0")
+    return v
+
+
 def _render_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("rendering")
     g.add_argument("--no-resume", dest="resume", action="store_false",
@@ -28,11 +50,11 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--scale", type=float, metavar="S",
                    help="render at S x the camera's resolution (intrinsics scale consistently)")
     g.add_argument("--spp", type=int, metavar="N", help="samples per pixel (overrides render.spp)")
-    g.add_argument("--poses", type=int, metavar="N", dest="max_poses",
+    g.add_argument("--poses", type=_count, metavar="N", dest="max_poses",
                    help="render only the first N poses (a quick look)")
     g.add_argument("--executor", choices=("local", "dask"), default="local",
                    help="local: this machine (default); dask: a Dask cluster")
-    g.add_argument("--workers", type=int, metavar="N",
+    g.add_argument("--workers", type=_count, metavar="N",
                    help="worker processes (local pool or a dask LocalCluster); default: one process, "
                         "all cores")
     g.add_argument("--scheduler", metavar="ADDR", help="address of a running Dask scheduler, "
@@ -46,7 +68,7 @@ def _eval_args(p: argparse.ArgumentParser) -> None:
                         "path/to/file.py:ClassName; default: every available solver")
     g.add_argument("--mode", choices=("oracle", "decoded"), default="oracle",
                    help="LED ids from the ground truth (oracle) or decoded from the light (decoded)")
-    g.add_argument("--timeout", type=float, default=10.0, metavar="S",
+    g.add_argument("--timeout", type=_seconds, default=10.0, metavar="S",
                    help="per-frame time limit for a solver, seconds (default 10)")
 
 
@@ -62,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="render a scene into a dataset folder",
                        description="Path-trace a scene file into a dataset (images, camera, LED map, "
                                    "ground truth). Interrupted runs resume where they stopped.")
-    p.add_argument("scene", help="scene file (YAML), or a preset name such as paper-sim")
+    p.add_argument("scene", help="scene file (YAML), a preset name such as paper-sim, or a dataset "
+                   "folder (resumes / repairs it from the scene its manifest holds)")
     p.add_argument("--out", required=True, help="dataset folder to write")
     _render_args(p)
 
@@ -120,7 +143,15 @@ def build_parser() -> argparse.ArgumentParser:
 def _scene(args):
     from .scene import load_scene, scene_from_dict
 
-    scene = load_scene(args.scene)
+    src = Path(args.scene)
+    if src.is_dir() and (src / "manifest.json").exists():   # a dataset: resume / repair it
+        from .dataset import scene_of_dataset
+
+        scene, meta = scene_of_dataset(src)
+        if getattr(args, "max_poses", None) is None and isinstance(meta.get("poses"), int):
+            args.max_poses = meta["poses"]
+    else:
+        scene = load_scene(args.scene)
     over = {}
     if getattr(args, "scale", None) is not None:
         over["scale"] = args.scale
@@ -209,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return dispatch(args)
-    except (SceneError, DatasetError, ValueError, FileNotFoundError, PermissionError) as exc:
+    except (SceneError, DatasetError, ValueError, FileNotFoundError, PermissionError,
+            NotADirectoryError, IsADirectoryError, FileExistsError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"occbench: error: {msg}", file=sys.stderr)
         if args.debug:

@@ -12,7 +12,9 @@ import hashlib
 import io
 import json
 import os
+import re
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
@@ -52,6 +54,15 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+_FILE_MODE = 0o666 & ~_umask()     # what open() would give; mkstemp alone gives 0600
+
+
 def atomic_write(path: str | Path, data: bytes | str) -> None:
     """Write ``data`` to ``path`` so that readers see either the old file or the whole new one."""
     path = Path(path)
@@ -60,6 +71,7 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), _FILE_MODE)   # readable by whoever may read the folder
             f.write(raw)
             f.flush()
             os.fsync(f.fileno())
@@ -95,8 +107,63 @@ def safe_relpath(root: Path, rel: str, what: str) -> Path:
 
 
 # ------------------------------------------------------------------------------------------ write
+# Files of the writer's own in the dataset folder: never dataset names, always dot-prefixed.
+LOCK = ".occbench.lock"          # held (flock) by the one process writing the dataset
+JOURNAL = ".occbench.journal"    # one JSON line per finished file since the manifest was written
+TMP_RE = re.compile(r"^\..+\.[A-Za-z0-9_]+\.tmp$")   # atomic_write's temporaries: .NAME.XXXX.tmp
+MANIFEST_INTERVAL_S = 10.0       # a partial manifest is rewritten at most this often (journal between)
+_held_locks: dict[str, int] = {}  # realpath -> fd: this process's dataset locks
+
+
+def _own_file(name: str) -> bool:
+    return name in (LOCK, JOURNAL) or bool(TMP_RE.match(name))
+
+
+def _lock(root: Path) -> None:
+    """One writer per dataset: a second process gets a clear error instead of interleaved files.
+    The lock (``flock``) goes with the process, however it ends (SIGKILL included)."""
+    key = os.path.realpath(root)
+    if key in _held_locks:
+        return
+    root.mkdir(parents=True, exist_ok=True)
+    fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        import fcntl
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise DatasetError(f"{root}: another process is writing this dataset (it holds {LOCK}); "
+                           "wait for it to finish") from None
+    except (ImportError, OSError):      # no flock here (Windows, some network file systems)
+        pass
+    _held_locks[key] = fd
+
+
+def clean_temporaries(root: Path) -> int:
+    """Remove the temporaries an interrupted writer left (``.NAME.XXXX.tmp``); returns how many.
+    Call only while holding the dataset's lock."""
+    n = 0
+    for dirpath, _, names in os.walk(root):
+        for name in names:
+            if TMP_RE.match(name):
+                try:
+                    os.unlink(os.path.join(dirpath, name))
+                    n += 1
+                except FileNotFoundError:
+                    pass
+    return n
+
+
 class DatasetWriter:
-    """Writes a dataset file by file, recording hashes; resumes a dataset of the same scene."""
+    """Writes a dataset file by file, recording hashes; resumes a dataset of the same scene.
+
+    Crash safety (SIGKILL at any instant): every file is renamed into place whole, so a dataset
+    name is either absent or complete; the temporaries of a killed run are dot-prefixed
+    (``.NAME.XXXX.tmp``), never read, and removed by the next writer.  What is finished is recorded
+    in a journal (one line appended per file) and, every :data:`MANIFEST_INTERVAL_S` and at the
+    end, in the manifest (renamed into place); a rerun trusts neither blindly: a file counts as
+    done only when its size and sha256 match the record.
+    """
 
     def __init__(self, root: str | Path, scene: Scene, *, resume: bool = True):
         self.root = Path(root)
@@ -107,40 +174,73 @@ class DatasetWriter:
             "scene_sha256": sha256_bytes(json.dumps(self.scene_dict, sort_keys=True).encode()),
             "status": "partial", "files": {}, "meta": {},
         }
+        self._last_manifest: float | None = None
+        self._journal_fd: int | None = None
+        if self.root.exists() and not self.root.is_dir():
+            raise DatasetError(f"{self.root}: exists and is not a folder; choose another --out")
         mpath = self.root / MANIFEST
+        if mpath.is_symlink():
+            raise DatasetError(f"{mpath}: is a symbolic link; a dataset's manifest must be its own file")
         if mpath.exists():
             try:
                 old = json.loads(mpath.read_text())
-            except (OSError, json.JSONDecodeError) as exc:
+            except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
                 raise DatasetError(f"{mpath}: unreadable manifest ({exc}); remove the folder to start "
                                    "afresh") from None
-            if old.get("format") != FORMAT:
+            if not isinstance(old, dict) or old.get("format") != FORMAT:
                 raise DatasetError(f"{mpath}: not an {FORMAT} dataset; choose another --out folder")
             if old.get("scene_sha256") != self.manifest["scene_sha256"]:
+                name = old.get("scene", {}).get("name") if isinstance(old.get("scene"), dict) else None
                 raise DatasetError(f"{self.root}: holds a dataset of a different scene "
-                                   f"({old.get('scene', {}).get('name')!r}); choose another --out "
-                                   "folder or delete it")
+                                   f"({name!r}); choose another --out folder or delete it")
             if resume:
-                self.manifest["files"] = dict(old.get("files", {}))
-                self.manifest["meta"] = dict(old.get("meta", {}))
-        elif self.root.exists() and any(self.root.iterdir()):
+                files, meta = old.get("files", {}), old.get("meta", {})
+                self.manifest["files"] = dict(files) if isinstance(files, dict) else {}
+                self.manifest["meta"] = dict(meta) if isinstance(meta, dict) else {}
+        elif self.root.exists() and any(not _own_file(q.name) for q in self.root.iterdir()):
             raise DatasetError(f"{self.root}: folder exists, is not empty and has no {MANIFEST}; "
                                "choose another --out folder")
+        _lock(self.root)
+        clean_temporaries(self.root)
+        jpath = self.root / JOURNAL
+        if resume and jpath.exists():
+            self._replay(jpath)
+        self._journal_fd = os.open(jpath, os.O_WRONLY | os.O_CREAT | os.O_APPEND
+                                   | (0 if resume else os.O_TRUNC), 0o644)
+
+    def _replay(self, jpath: Path) -> None:
+        """Add the journal's records (a torn last line, from a kill mid-append, is skipped)."""
+        for line in jpath.read_bytes().split(b"\n"):
+            try:
+                rec = json.loads(line)
+                rel, entry = rec["file"], {"sha256": str(rec["sha256"]), "bytes": int(rec["bytes"])}
+            except (ValueError, KeyError, TypeError):
+                continue
+            if isinstance(rel, str):
+                self.manifest["files"][rel] = entry
 
     def done(self, rel: str) -> bool:
         """Whether ``rel`` was written by an earlier run and is still intact on disk."""
         entry = self.manifest["files"].get(rel)
         p = self.root / rel
-        if entry is None or not p.is_file() or p.stat().st_size != entry["bytes"]:
+        try:
+            if entry is None or not p.is_file() or p.stat().st_size != entry["bytes"]:
+                return False
+            return sha256_file(p) == entry["sha256"]
+        except (TypeError, KeyError, OSError):
             return False
-        return sha256_file(p) == entry["sha256"]
 
     def write(self, rel: str, data: bytes | str) -> str:
         raw = data.encode() if isinstance(data, str) else data
         path = safe_relpath(self.root, rel, "dataset")
+        if _own_file(path.name) or rel == MANIFEST:
+            raise DatasetError(f"dataset: {rel!r} is a name the writer keeps for itself")
         atomic_write(path, raw)
         digest = sha256_bytes(raw)
         self.manifest["files"][rel] = {"sha256": digest, "bytes": len(raw)}
+        if self._journal_fd is not None:      # one write(2) per record: whole lines, in order
+            os.write(self._journal_fd, json.dumps({"file": rel, "sha256": digest,
+                                                   "bytes": len(raw)}).encode() + b"\n")
         return digest
 
     def write_table(self, rel: str, df: pd.DataFrame) -> str:
@@ -151,10 +251,39 @@ class DatasetWriter:
             del self.manifest["files"][k]
 
     def commit(self, status: str = "partial", **meta: Any) -> None:
+        """Record progress.  A ``partial`` commit rewrites the manifest at most every
+        :data:`MANIFEST_INTERVAL_S` (the journal has every file meanwhile), so that a dataset of
+        10^6 files does not rewrite a 100 MB manifest per task; any other status writes it now."""
         self.manifest["status"] = status
         self.manifest["meta"].update(meta)
+        now = time.monotonic()
+        if (status == "partial" and self._last_manifest is not None
+                and now - self._last_manifest < MANIFEST_INTERVAL_S):
+            return
         self.manifest["files"] = dict(sorted(self.manifest["files"].items()))
         atomic_write(self.root / MANIFEST, json.dumps(self.manifest, indent=1, sort_keys=True) + "\n")
+        self._last_manifest = now
+        if self._journal_fd is not None:      # all in the manifest now (a kill before this: replayed twice, harmless)
+            os.ftruncate(self._journal_fd, 0)
+        if status == "complete":
+            self.close()
+
+    def close(self) -> None:
+        """Stop journalling (the manifest is the record) and release the dataset's lock."""
+        if self._journal_fd is not None:
+            os.close(self._journal_fd)
+            self._journal_fd = None
+            try:
+                os.unlink(self.root / JOURNAL)
+            except FileNotFoundError:
+                pass
+        fd = _held_locks.pop(os.path.realpath(self.root), None)
+        if fd is not None:
+            try:
+                os.unlink(self.root / LOCK)
+            except FileNotFoundError:
+                pass
+            os.close(fd)
 
 
 # ------------------------------------------------------------------------------------------- read
@@ -171,6 +300,9 @@ TABLES: dict[str, dict[str, str]] = {
     "truth/led_pixels.csv": {"frame_id": "int", "led_id": "int", "u_px": "float", "v_px": "float",
                              "visible": "int"},
 }
+
+
+MAX_INT = 2 ** 53          # integers in the CSVs: exact in a float, far beyond any real id
 
 
 def read_table(path: Path, columns: dict[str, str], name: str | None = None) -> pd.DataFrame:
@@ -194,7 +326,7 @@ def read_table(path: Path, columns: dict[str, str], name: str | None = None) -> 
         vals = pd.to_numeric(s, errors="coerce")
         bad = vals.isna() | ~np.isfinite(vals.to_numpy(dtype=float, na_value=np.nan))
         if kind == "int":
-            bad |= (vals % 1 != 0)
+            bad |= (vals % 1 != 0) | (vals.abs() > MAX_INT)
         if bad.any():
             i = int(np.nonzero(bad.to_numpy())[0][0])
             raise DatasetError(f"{name}: row {i + 2}, column {col}: {s.iloc[i]!r} is not a finite "
@@ -230,7 +362,37 @@ class Dataset:
         return sha256_bytes(json.dumps(self.manifest["files"], sort_keys=True).encode())
 
 
-REPAIR = "rerun `occbench render SCENE --out {root} --resume` to repair it"
+class _Repair:
+    """The command that repairs a dataset (its manifest holds the scene: no scene file needed)."""
+
+    def format(self, root) -> str:
+        import shlex
+        q = shlex.quote(str(root))
+        return f"rerun `occbench render {q} --out {q} --resume` to repair it"
+
+
+REPAIR = _Repair()
+
+
+def scene_of_dataset(root: str | Path) -> tuple[Scene, dict]:
+    """The scene a dataset folder was rendered from, and its manifest's ``meta`` (to resume or
+    repair it with ``occbench render DATASET --out DATASET``)."""
+    root = Path(root)
+    mpath = root / MANIFEST
+    try:
+        manifest = json.loads(mpath.read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{mpath}: missing; {root} is not a dataset (give a scene file)") from None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{mpath}: unreadable ({exc}); render it again from its scene file") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise DatasetError(f"{mpath}: format must be {FORMAT!r}")
+    try:
+        scene = scene_from_dict(manifest.get("scene"), f"{mpath}: scene")
+    except SceneError as exc:
+        raise DatasetError(str(exc)) from None
+    meta = manifest.get("meta")
+    return scene, (meta if isinstance(meta, dict) else {})
 
 
 def open_dataset(root: str | Path, *, verify: bool = True) -> Dataset:
@@ -239,6 +401,8 @@ def open_dataset(root: str | Path, *, verify: bool = True) -> Dataset:
     mpath = root / MANIFEST
     if not root.is_dir():
         raise DatasetError(f"{root}: no such dataset folder")
+    if mpath.is_symlink():
+        raise DatasetError(f"{mpath}: is a symbolic link; a dataset's manifest must be its own file")
     try:
         manifest = json.loads(mpath.read_text())
     except FileNotFoundError:
@@ -274,7 +438,9 @@ def open_dataset(root: str | Path, *, verify: bool = True) -> Dataset:
     try:
         camera_json = json.loads(cpath.read_text())
         camera = Camera.from_json(camera_json)
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+    except KeyError as exc:
+        raise DatasetError(f"{cpath}: invalid camera (missing key {exc})") from None
+    except (json.JSONDecodeError, TypeError, ValueError, AttributeError) as exc:
         raise DatasetError(f"{cpath}: invalid camera ({exc})") from None
     leds_df = read_table(root / "leds.csv", TABLES["leds.csv"])
     frames = read_table(root / "frames.csv", TABLES["frames.csv"])
@@ -286,8 +452,97 @@ def open_dataset(root: str | Path, *, verify: bool = True) -> Dataset:
     for i, rel in enumerate(frames["image"]):
         if rel not in files:
             raise DatasetError(f"{root / 'frames.csv'}: row {i + 2}: image {rel!r} is not in the manifest")
+    _check_consistency(root, scene, camera, camera_json, leds_df, frames, imu)
     leds = leds_from_table(leds_df, scene)
     return Dataset(root, manifest, scene, camera, camera_json, leds, frames, imu)
+
+
+def _check_consistency(root: Path, scene: Scene, camera: Camera, camera_json: dict,
+                       leds_df: pd.DataFrame, frames: pd.DataFrame, imu: pd.DataFrame) -> None:
+    """What the hashes cannot tell: that the files agree with each other and with the scene, so
+    that a hand-made or hostile dataset is refused here, naming the file, not deep inside a solver."""
+    from .camera import Camera as _Camera
+    from .scene import MAX_PIXELS
+
+    cpath, fpath = root / "camera.json", root / "frames.csv"
+    want = _Camera.from_spec(scene.camera, scene.render.scale)
+    if (camera.width, camera.height) != (want.width, want.height) or camera.width * camera.height > MAX_PIXELS:
+        raise DatasetError(f"{cpath}: resolution_px {camera.width}x{camera.height} is not the scene's "
+                           f"{want.width}x{want.height}")
+    if not (np.all(np.isfinite(camera.dist)) and np.isfinite(camera.row_time_s) and camera.row_time_s >= 0):
+        raise DatasetError(f"{cpath}: distortion and row_time_s must be finite (row_time_s >= 0)")
+    lpath = root / "leds.csv"
+    if len(leds_df) != scene.leds.n:
+        raise DatasetError(f"{lpath}: {len(leds_df)} LEDs, the scene has {scene.leds.n}")
+    if (leds_df["radius_m"] <= 0).any() or (leds_df["frequency_hz"] < 0).any():
+        raise DatasetError(f"{lpath}: radius_m must be > 0 and frequency_hz >= 0")
+    if frames.empty:
+        raise DatasetError(f"{fpath}: no frames")
+    known = set(int(i) for i in leds_df["led_id"])
+    for i, (fid, k, active) in enumerate(zip(frames["frame_id"], frames["led_count"], frames["active_leds"])):
+        try:
+            ids = [int(x) for x in str(active).split()]
+        except ValueError:
+            raise DatasetError(f"{fpath}: row {i + 2}, column active_leds: {active!r} is not a list of "
+                               "LED ids") from None
+        if fid < 0 or k < 1 or len(ids) != k or len(set(ids)) != k or not set(ids) <= known:
+            raise DatasetError(f"{fpath}: row {i + 2}: frame_id must be >= 0 and active_leds must be "
+                               f"led_count ({k}) distinct ids of leds.csv (got {active!r})")
+    fids = set(int(f) for f in frames["frame_id"])
+    gt = read_table(root / "truth/ground_truth.csv", TABLES["truth/ground_truth.csv"])
+    lp = read_table(root / "truth/led_pixels.csv", TABLES["truth/led_pixels.csv"])
+    for rel, df in (("imu.csv", imu), ("truth/ground_truth.csv", gt)):
+        ids = df["frame_id"]
+        if ids.duplicated().any() or set(int(f) for f in ids) != fids:
+            extra = sorted(set(int(f) for f in ids) ^ fids)
+            raise DatasetError(f"{root / rel}: frame_id must list each frame of frames.csv once "
+                               f"({'frame ' + str(extra[0]) + ' differs' if extra else 'a frame appears twice'})")
+    if not set(int(f) for f in lp["frame_id"]) <= fids or not set(int(i) for i in lp["led_id"]) <= known \
+            or not lp["visible"].isin([0, 1]).all():
+        raise DatasetError(f"{root / 'truth/led_pixels.csv'}: frame_id, led_id must be of frames.csv and "
+                           "leds.csv, visible 0 or 1")
+    for i, rel in enumerate(frames["image"]):
+        path = safe_relpath(root, rel, str(fpath))
+        kind, w, h = image_header(path)
+        if (w, h) != (camera.width, camera.height):
+            raise DatasetError(f"{path}: {w}x{h} px, camera.json says {camera.width}x{camera.height}")
+
+
+_PNG_SIG = b"\x89PNG\r\n\x1a\n"
+_PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+
+
+def image_header(path: Path) -> tuple[str, int, int]:
+    """(``'png'`` | ``'jpeg'``, width, height) from the file's header, without decoding it; refuses
+    a file that is not a PNG or JPEG, or whose end marker is missing (truncated)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            f.seek(max(0, size - 12))
+            tail = f.read(12)
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read image ({exc.strerror or exc})") from None
+    if head.startswith(_PNG_SIG):
+        if len(head) < 24 or head[12:16] != b"IHDR":
+            raise DatasetError(f"{path}: a PNG without its header (truncated?)")
+        if tail != _PNG_END:
+            raise DatasetError(f"{path}: truncated PNG (no end marker)")
+        return "png", int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if head.startswith(b"\xff\xd8"):
+        if not tail.endswith(b"\xff\xd9"):
+            raise DatasetError(f"{path}: truncated JPEG (no end marker)")
+        i = 2
+        while i + 9 <= len(head):
+            if head[i] != 0xFF:
+                break
+            marker, seg = head[i + 1], int.from_bytes(head[i + 2:i + 4], "big")
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+                return "jpeg", int.from_bytes(head[i + 7:i + 9], "big"), int.from_bytes(head[i + 5:i + 7], "big")
+            i += 2 + seg
+        raise DatasetError(f"{path}: a JPEG without a readable frame header")
+    raise DatasetError(f"{path}: not a PNG or JPEG image")
 
 
 def leds_to_table(leds: LedMap) -> pd.DataFrame:

@@ -12,6 +12,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Sequence
 
 EXECUTORS = ("local", "dask")
+IN_FLIGHT_PER_WORKER = 4       # tasks submitted ahead per worker slot
 
 
 def _init_worker(threads: int) -> None:
@@ -20,10 +21,50 @@ def _init_worker(threads: int) -> None:
 
 def drjit_threads() -> int | None:
     v = os.environ.get("OCCBENCH_DRJIT_THREADS")
-    return int(v) if v else None
+    if not v:
+        return None
+    try:
+        n = int(v)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"OCCBENCH_DRJIT_THREADS={v!r}: must be a positive integer")
+    return n
+
+
+def apply_drjit_threads() -> int | None:
+    """Size Dr.Jit's thread pool to ``OCCBENCH_DRJIT_THREADS`` (set per worker by the executors, or
+    by the user in a worker's environment); a no-op when unset.  Call after the Mitsuba variant
+    is chosen (the render path does, in ``pipeline.render_pose_frames``)."""
+    n = drjit_threads()
+    if n:
+        import drjit as dr
+        if dr.thread_count() != n:
+            dr.set_thread_count(n)
+    return n
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))       # what a SLURM / cgroup allocation allows
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _worker_share() -> int | None:
+    """On a Dask worker of an external cluster: its cores divided among its task threads."""
+    try:
+        from distributed import get_worker
+        w = get_worker()
+    except (ImportError, ValueError):
+        return None
+    nthreads = getattr(getattr(w, "state", None), "nthreads", None) or getattr(w, "nthreads", 1) or 1
+    return max(1, _cores() // int(nthreads))
 
 
 def _call(fn: Callable, args: tuple, threads: int | None) -> Any:
+    if threads is None and not os.environ.get("OCCBENCH_DRJIT_THREADS"):
+        threads = _worker_share()
     if threads:
         os.environ["OCCBENCH_DRJIT_THREADS"] = str(threads)
     return fn(*args)
@@ -51,12 +92,22 @@ def run_tasks(fn: Callable[..., dict], tasks: Sequence[tuple[Any, tuple]], on_do
             import multiprocessing as mp
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
                                      initargs=(threads,)) as pool:
-                pending = {pool.submit(fn, *args): key for key, args in tasks}
+                # a bounded window of tasks in flight: 10^6 tasks are not 10^6 pickled futures
+                it, pending = iter(tasks), {}
+
+                def fill() -> None:
+                    for key, args in it:
+                        pending[pool.submit(fn, *args)] = key
+                        if len(pending) >= IN_FLIGHT_PER_WORKER * workers:
+                            return
+
+                fill()
                 while pending:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in done:
                         on_done(pending.pop(fut), fut.result())
                         bar.update(frames_per_task)
+                    fill()
     finally:
         bar.close()
 
@@ -66,21 +117,47 @@ def _run_dask(fn, tasks, on_done, workers, scheduler, bar, frames_per_task, retr
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise ValueError("--executor dask needs dask.distributed: pip install 'occbench[dist]'") from None
+    import logging
+    for name in [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]:
+        lg = logging.getLogger(name)      # dask configures its loggers at import: quiet them again
+        if lg.level < logging.WARNING:
+            lg.setLevel(logging.WARNING)
     cluster = None
     if scheduler:
         client = Client(scheduler)
     else:
         n = workers or 2
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.WARNING)
         client = Client(cluster)
     try:
-        n_workers = max(1, len(client.scheduler_info().get("workers", {})) or (workers or 1))
-        threads = max(1, (os.cpu_count() or 1) // n_workers) if cluster is not None else None
-        futs = {client.submit(_call, fn, args, threads, key=f"occbench-{key}-{os.getpid()}",
-                              retries=retries, pure=False): key for key, args in tasks}
-        for fut in as_completed(futs):
-            on_done(futs[fut], fut.result())
+        info = client.scheduler_info().get("workers", {})
+        n_workers = max(1, len(info) or (workers or 1))
+        slots = max(1, sum(int(w.get("nthreads", 1)) for w in info.values()) or n_workers)
+        # LocalCluster: this machine's cores shared out; an external cluster: each worker's own
+        # cores over its task threads (see _worker_share), unless its environment sets them.
+        threads = max(1, _cores() // n_workers) if cluster is not None else None
+        it, futs, done = iter(tasks), {}, as_completed()
+
+        def submit_next() -> bool:
+            for key, args in it:
+                fut = client.submit(_call, fn, args, threads, key=f"occbench-{key}-{os.getpid()}",
+                                    retries=retries, pure=False)
+                futs[fut] = key
+                done.add(fut)
+                return True
+            return False
+
+        # a bounded window in flight (the scheduler and this process hold O(window), not O(tasks))
+        for _ in range(IN_FLIGHT_PER_WORKER * slots):
+            if not submit_next():
+                break
+        for fut in done:
+            key = futs.pop(fut)
+            on_done(key, fut.result())
+            fut.release()
             bar.update(frames_per_task)
+            submit_next()
     finally:
         client.close()
         if cluster is not None:

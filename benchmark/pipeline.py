@@ -112,9 +112,12 @@ def camera_json(scene: Scene) -> dict:
 def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
                        keep_layers: bool = False) -> dict[str, bytes]:
     """One task: render a pose's layers, compose and expose each of its frames. Returns files."""
-    from .render import render_pose
+    from .executor import apply_drjit_threads
+    from .render import render_pose, setup_variant
     from .sensor import Sensor, compose, encode
 
+    setup_variant(scene.render.variant)
+    apply_drjit_threads()        # this worker's share of the cores (OCCBENCH_DRJIT_THREADS)
     cam = scene_camera(scene)
     layers = render_pose(scene, cam, pose)
     sensor = Sensor.from_spec(scene.camera, scene.render.scale)
@@ -178,7 +181,7 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
     writer.write_table("leds.csv", leds_to_table(led_map(scene)))
     for rel, df in truth_tables(scene, all_frames).items():
         writer.write_table(rel, df)
-    writer.commit("complete")
+    writer.commit("complete", poses=len(pose_ids))   # `occbench render DATASET` repairs as many
     return out
 
 
@@ -239,6 +242,22 @@ def observations(ds: Dataset, dets: pd.DataFrame) -> list[Observation]:
     return obs
 
 
+def _plugin_spec(spec: str) -> str:
+    """``path/to/file.py:Class`` checked without importing it (a missing file is the user's typo:
+    refused at once), made absolute so that the worker finds it from any directory."""
+    from solvers import SolverError
+
+    path, _, attr = spec.rpartition(":")
+    if not path or not attr:
+        raise SolverError(f"{spec!r}: expected path/to/file.py:ClassName or package.module:ClassName")
+    if path.endswith(".py") or "/" in path or "\\" in path:
+        p = Path(path).expanduser()
+        if not p.is_file():
+            raise SolverError(f"{spec}: no such file {path}")
+        return f"{p.resolve()}:{attr}"
+    return spec
+
+
 def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[str] | None = None,
                      mode: str = "oracle", timeout_s: float = 10.0, progress: bool = True) -> pd.DataFrame:
     """Detect, solve with every solver, score and report ``dataset`` into ``out``."""
@@ -249,8 +268,8 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
 
     ds = open_dataset(dataset)
     out = Path(out)
+    dets = detect_frames(ds, mode, progress)     # before anything is written: a bad image stops here
     out.mkdir(parents=True, exist_ok=True)
-    dets = detect_frames(ds, mode, progress)
     atomic_write(out / "detections.csv", dets.to_csv(index=False))
     obs = observations(ds, dets)
     names = list(solvers) if solvers else list(available_solvers())
@@ -259,9 +278,12 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
                              on="frame_id")
     rows = []
     for name in tqdm(names, desc="solve", unit="solver", disable=not progress, leave=False):
-        solver = make_solver(name)
+        # A plug-in file (path.py:Class) is never imported here: the harness builds it in its
+        # worker process, so that its import, constructor or solve may raise, hang or crash
+        # and the run records it (failure 'load', 'timeout', 'crash') and goes on.
+        solver = _plugin_spec(name) if ":" in name else make_solver(name)
         for r in harness.run_solver(solver, obs, timeout_s=timeout_s):
-            rows.append({"frame_id": int(r.frame_id), "solver": solver.name, "ok": bool(r.ok),
+            rows.append({"frame_id": int(r.frame_id), "solver": r.solver, "ok": bool(r.ok),
                          "reason": r.reason or "", "x_m": r.position[0], "y_m": r.position[1],
                          "z_m": r.position[2], "time_ms": r.time_ms})
     est = pd.DataFrame(rows)

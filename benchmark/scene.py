@@ -347,6 +347,10 @@ class Scene(Strict):
     @model_validator(mode="after")
     def _geometry(self) -> "Scene":
         W, D, H = self.room.size_m
+        w, h = (round(v * self.render.scale) for v in self.camera.resolution_px)
+        if min(w, h) < 8:
+            raise ValueError(f"render.scale: {self.render.scale:g} makes the image {w}x{h} px "
+                             "(at least 8x8 needed)")
         L = self.leds
         if L.height_m > H:
             raise ValueError(f"leds.height_m: {L.height_m} m is above the ceiling ({H} m)")
@@ -367,7 +371,10 @@ class Scene(Strict):
             boxes = [("x_m", *sorted(P.x_m), W), ("y_m", *sorted(P.y_m), D),
                      ("z_m", *sorted(P.z_m), L.height_m)]
         for key, lo, hi, top in boxes:
-            if lo < 0 or hi > top or (key == "z_m" and hi > top - MIN_CLEARANCE_M):
+            if key == "z_m" and lo >= 0 and hi > top - MIN_CLEARANCE_M:
+                raise ValueError(f"poses.z_m: a camera at {hi:g} m is not at least "
+                                 f"{MIN_CLEARANCE_M:g} m below the LEDs (at {top:g} m)")
+            if lo < 0 or hi > top:
                 raise ValueError(f"poses.{key}: camera at {lo:g}..{hi:g} m is outside the room "
                                  f"(0..{top:g} m{' and below the LEDs' if key == 'z_m' else ''})")
         amb = self.room.ambient
@@ -451,10 +458,11 @@ _Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_RE, list("-+0123
 
 def _read_yaml(path: Path) -> Any:
     try:
-        if path.is_file() and path.stat().st_size > MAX_FILE_BYTES:
-            raise SceneError(f"{path}: {path.stat().st_size} bytes is too large for a scene file "
-                             f"(at most {MAX_FILE_BYTES} bytes)")
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:             # bounded: /dev/zero is not a scene file either
+            raw = f.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise SceneError(f"{path}: too large for a scene file (more than {MAX_FILE_BYTES} bytes)")
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise SceneError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -502,12 +510,36 @@ def resolve_camera(data: dict) -> dict:
     return {**data, "camera": cam}
 
 
+MAX_VALUES = 100_000      # values in a scene file, counting each YAML alias expansion
+
+
+def _check_size(data: Any, source: str) -> None:
+    """Refuse a document that expands to more than MAX_VALUES values (an alias "billion laughs",
+    a self-referencing alias) before anything walks it recursively."""
+    stack, n = [data], 0
+    while stack:
+        x = stack.pop()
+        n += 1
+        if n > MAX_VALUES:
+            raise SceneError(f"{source}: more than {MAX_VALUES} values (nested YAML aliases?); "
+                             "not a scene file")
+        if isinstance(x, dict):
+            stack.extend(x.keys())
+            stack.extend(x.values())
+        elif isinstance(x, (list, tuple)):
+            stack.extend(x)
+
+
 def scene_from_dict(data: Any, source: str = "<scene>") -> Scene:
     if not isinstance(data, dict):
         raise SceneError(f"{source}: a scene file must be a YAML mapping, got {type(data).__name__}")
+    _check_size(data, source)
     if data.get("schema") != SCHEMA:
         raise SceneError(f"{source}: schema: must be {SCHEMA!r} (got {data.get('schema')!r})")
-    data = resolve_camera(data)
+    try:
+        data = resolve_camera(data)
+    except SceneError as exc:
+        raise SceneError(f"{source}: {exc}") from None
     # Validated as JSON, strictly: a number must be a number (not "450", not true), an integer an
     # integer; lists stand for tuples.  Values YAML has but JSON lacks (dates, ...) become strings,
     # so that they fail as the wrong type under their key.

@@ -13,13 +13,13 @@ room:
 leds:
   layout: {type: grid, rows: 3, cols: 3, pitch_m: [0.45, 0.6], center_m: [0.73, 1.03]}  # pitch chosen
   height_m: 2.485                         # stated: on the ceiling
-  shape: {type: disk, radius_m: 0.025}    # chosen
+  shape: {type: disk, radius_m: 0.075}    # chosen: a 15 cm LED downlight (>= 3 stripe periods at 4 kHz)
   luminous_flux_lm: 450                   # chosen
   activation_order: [0, 2, 6, 8, 4, 1, 7, 3, 5]   # chosen
   counts: [3, 4, 5, 6, 7, 8, 9]           # stated
   modulation:
     type: frequency
-    frequencies_hz: [2000, 2500, 3000, 3500, 4000, 4500, 5000, 5500, 6000]   # chosen
+    frequencies_hz: [4000, 4500, 5000, 5500, 6000, 6500, 7000, 7500, 8000]   # chosen: 500 Hz apart
     duty: 0.5
 camera: sm-j730gm-table
 poses:

@@ -13,13 +13,13 @@ room:
 leds:
   layout: {type: grid, rows: 3, cols: 3, pitch_m: [0.5, 0.5], center_m: [1.0, 1.0]}  # pitch chosen
   height_m: 2.0                           # stated: on the ceiling
-  shape: {type: disk, radius_m: 0.025}    # chosen: a 5 cm LED downlight
+  shape: {type: disk, radius_m: 0.075}    # chosen: a 15 cm LED downlight (>= 3 stripe periods at 4 kHz)
   luminous_flux_lm: 450                   # chosen: a 5 W LED
   activation_order: [0, 2, 6, 8, 4, 1, 7, 3, 5]   # chosen: corners first, then centre, then edges
   counts: [3, 4, 5, 6, 7, 8, 9]           # stated: 3 to 9 LEDs
-  modulation:                             # chosen: Luxapose-style frequency ids, 500 Hz apart
+  modulation:                             # chosen: Luxapose-style frequency ids
     type: frequency
-    frequencies_hz: [2000, 2500, 3000, 3500, 4000, 4500, 5000, 5500, 6000]
+    frequencies_hz: [4000, 4500, 5000, 5500, 6000, 6500, 7000, 7500, 8000]   # chosen: 500 Hz apart
     duty: 0.5
 camera: sm-j730gm-table                   # the study's Table II, literally
 poses:

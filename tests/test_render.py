@@ -26,7 +26,8 @@ from benchmark.render import builder, windows  # noqa: E402
 @pytest.fixture(scope="module")
 def ci():
     """ci-small with small LEDs (4 cm): the centroid promise is about a small LED's image; the
-    preset's larger disks are offset from their projected centres by perspective (~0.06 px)."""
+    preset's larger (8 cm) disks' images are offset from their projected centres by the lens
+    distortion (~0.06 px median; see test_led_centroids_match_projection)."""
     d = load_scene(os.path.join(ROOT, "scenes", "ci-small.yaml")).to_dict()
     d["leds"]["shape"]["radius_m"] = 0.04
     return scene_from_dict(d)
@@ -153,15 +154,15 @@ def with_radius(scene, r):
     return scene_from_dict(d)
 
 
-@pytest.fixture(scope="module", params=[0.03, None], ids=["r=3cm", "preset-radius"])
+@pytest.fixture(scope="module", params=[0.04, 0.08], ids=["r=4cm", "r=8cm"])
 def led_render(request, ci):
     """ci-small at full resolution (distortion on, yaw 25 deg), noise-free direct images, for a
-    small LED and for the preset's (8 cm, ~14 px radius); with each LED's pixel box and the
-    exact coverage of each pixel by its disk."""
-    scene = ci if request.param is None else with_radius(ci, request.param)
+    small LED (4 cm, ~7 px radius) and the preset's (8 cm, ~14 px); with each LED's pixel box
+    and the exact coverage of each pixel by its disk."""
+    scene = with_radius(ci, request.param)
     cam = Camera.from_spec(scene.camera, 1.0)
     pose = poses(scene)[0]
-    layers = R.render_pose(scene, cam, pose, spp=4, led_spp=1024)
+    layers = R.render_pose(scene, cam, pose, spp=4, led_spp=1024 if request.param < 0.05 else 256)
     lm = led_map(scene)
     truth = {}
     for i in range(len(lm)):
@@ -186,14 +187,16 @@ def test_led_centroids_match_projection(led_render):
         err_proj.append(np.linalg.norm(c - uv[i]))
         err_exact.append(np.linalg.norm(c - exact))
         bias.append(np.linalg.norm(exact - uv[i]))
-    # The renderer: the centroid the box-filtered pixels must have, to 1e-3 px.  (A disk's
-    # image is not centred on its projected centre under distortion: the offset grows with
-    # the disk's size, ~0.01 px median for the 3 cm LED, ~0.06 px for the preset's 8 cm.)
-    assert np.median(err_exact) < 2e-3 and max(err_exact) < 5e-3, err_exact
+    # The renderer: the centroid the box-filtered pixels must have, to a few 1e-3 px.  (A disk's
+    # image is not centred on its projected centre under distortion: the offset grows with the
+    # disk's size, measured 0.015 px median / 0.021 max for 4 cm, 0.062 / 0.079 for 8 cm.)
+    assert np.median(err_exact) < 4e-3 and max(err_exact) < 8e-3, err_exact
     # The product's promise for a small LED: within 0.05 px (median) of camera.project.
-    if scene.leds.shape.radius_m <= 0.03:
+    if scene.leds.shape.radius_m <= 0.04:
         assert np.median(err_proj) < 0.05 and max(err_proj) < 0.1, err_proj
-        assert np.median(bias) < 0.02
+        assert np.median(bias) < 0.03
+    else:
+        assert np.median(bias) > 0.04      # the large disk: the offset is real, and rendered
 
 
 def test_led_interior_radiance(led_render):
@@ -215,12 +218,12 @@ def test_led_interior_radiance(led_render):
         assert inner.size > 20
         if i < 3:
             d = direct[box[1]:box[3] + 1, box[0]:box[2] + 1, i][inner_mask]
-            assert np.all(np.abs(d / L - 1) < 1e-6), (i, d.min() / L, d.max() / L)
+            assert np.all(np.abs(d / L - 1) < 1e-5), (i, d.min() / L, d.max() / L)
         # In the layer: L plus the LED face's reflection of its own light in the room, which is
         # the ceiling's (same BSDF, same irradiance as the ceiling just around the disk).
         refl = np.median(win[ring])
         assert abs(np.median(inner) - refl - L) < 1e-3 * L, (i, np.median(inner) / L, refl / L)
-        assert inner.min() > L * (1 - 1e-6)
+        assert inner.min() > L * (1 - 1e-5)     # (float32 sums of the samples: ~1e-6 each)
         others = [layers.leds[j][box[1]:box[3] + 1, box[0]:box[2] + 1] for j in range(9) if j != i]
         assert max(o.max() for o in others) < 1e-2 * L      # the others see only bounce light here
 

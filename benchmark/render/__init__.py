@@ -49,7 +49,7 @@ METHODS = ("split", "full")
 # samples are rendered in several passes with independent seeds and averaged.
 MAX_LANES_PER_PASS = 1 << 24
 # The split render's bounce light keeps at least this many pixels when it is binned.
-BOUNCE_MIN_PIXELS = 1 << 17
+BOUNCE_MIN_PIXELS = 1 << 16
 # led_spp when the scene does not set render.led_spp.
 LED_SPP_FACTOR = 16
 

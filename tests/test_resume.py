@@ -1,0 +1,125 @@
+"""Resumable and atomic: SIGKILL at random moments, then resume, ends byte-identical to a clean run;
+no partial file is ever visible under a dataset name; stale temporaries are ignored and cleaned."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from benchmark.cli import main
+from benchmark.dataset import JOURNAL, LOCK, TMP_RE, DatasetError, DatasetWriter, open_dataset
+from benchmark.scene import load_scene
+
+ARGS = ["--scale", "0.25", "--spp", "4"]      # 4 poses, 8 frames: about 3 s, mostly start-up
+
+
+def render_cmd(out):
+    return [sys.executable, "-m", "benchmark.cli", "--quiet", "render", "scenes/ci-small.yaml",
+            "--out", str(out), *ARGS]
+
+
+def dataset_files(root):
+    """Every file under a dataset name (not the writer's dot-prefixed own files)."""
+    out = {}
+    for dirpath, _, names in os.walk(root):
+        for n in names:
+            if not n.startswith("."):
+                p = os.path.join(dirpath, n)
+                out[os.path.relpath(p, root)] = open(p, "rb").read()
+    return out
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    root = tmp_path_factory.mktemp("clean") / "ds"
+    t0 = time.perf_counter()
+    subprocess.run(render_cmd(root), check=True, capture_output=True)
+    return root, time.perf_counter() - t0
+
+
+def test_sigkill_at_random_moments_then_resume_equals_a_clean_run(clean, tmp_path):
+    ref_root, duration = clean
+    ref = dataset_files(ref_root)
+    root = tmp_path / "ds"
+    g = np.random.default_rng(20261212)
+    kills = 0
+    for attempt in range(4):
+        p = subprocess.Popen(render_cmd(root), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(g.uniform(0.35, 0.95) * duration)
+        if p.poll() is None:
+            p.send_signal(signal.SIGKILL)
+            kills += 1
+        p.wait()
+        # whatever moment it died at: every file under a dataset name is whole (the clean run's
+        # bytes, as rendering is deterministic); the manifest, if there, is valid JSON
+        for rel, data in dataset_files(root).items():
+            if rel == "manifest.json":
+                json.loads(data)
+            else:
+                assert data == ref[rel], f"partial or wrong file visible after a kill: {rel}"
+    assert kills >= 2, "the kills all came too late to test anything; the render got faster?"
+    r = subprocess.run(render_cmd(root), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (root / "manifest.json").read_bytes() == (ref_root / "manifest.json").read_bytes()
+    assert dataset_files(root) == ref
+    left = [n for _, _, ns in os.walk(root) for n in ns if n.startswith(".")]
+    assert left == [], f"the writer's own files were left behind: {left}"
+    open_dataset(root)
+
+
+def test_stale_temporaries_and_a_torn_journal_are_ignored_and_cleaned(clean, tmp_path):
+    """What a SIGKILL mid-write leaves: a half-written temporary, a half-appended journal line."""
+    import shutil
+
+    ref_root, _ = clean
+    root = tmp_path / "ds"
+    shutil.copytree(ref_root, root)
+    victim = root / "images" / "frame_000003.png"
+    data = victim.read_bytes()
+    victim.unlink()
+    stale = root / "images" / ".frame_000003.png.k1ll3d.tmp"
+    stale.write_bytes(data[: len(data) // 3])
+    assert TMP_RE.match(stale.name)
+    m = json.loads((root / "manifest.json").read_text())
+    m["status"] = "partial"
+    (root / "manifest.json").write_text(json.dumps(m))
+    (root / JOURNAL).write_bytes(b'{"file": "images/frame_000000.png", "sha256": "ab')
+    # the reader refuses the incomplete dataset, naming the repair, and never reads temporaries
+    with pytest.raises(DatasetError, match=r"incomplete.*occbench render .* --resume"):
+        open_dataset(root)
+    assert main(["--quiet", "render", str(root), "--out", str(root)]) == 0
+    assert victim.read_bytes() == data
+    assert not stale.exists() and not (root / JOURNAL).exists() and not (root / LOCK).exists()
+    assert (root / "manifest.json").read_bytes() == (ref_root / "manifest.json").read_bytes()
+
+
+def test_a_folder_with_only_a_killed_runs_temporaries_resumes(tmp_path):
+    """Killed before its first manifest: the folder holds nothing but the writer's own files."""
+    root = tmp_path / "ds"
+    root.mkdir()
+    (root / ".manifest.json.abc123.tmp").write_text('{"form')
+    (root / LOCK).write_text("")
+    w = DatasetWriter(root, load_scene("scenes/ci-small.yaml"))
+    assert not (root / ".manifest.json.abc123.tmp").exists()
+    w.close()
+
+
+def test_two_writers_on_one_dataset_are_refused(tmp_path):
+    root = tmp_path / "ds"
+    code = ("import sys, time; from benchmark.dataset import DatasetWriter; "
+            "from benchmark.scene import load_scene; "
+            f"w = DatasetWriter({str(root)!r}, load_scene('scenes/ci-small.yaml')); w.commit(); "
+            "print('locked', flush=True); time.sleep(30)")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "locked"
+        with pytest.raises(DatasetError, match="another process is writing"):
+            DatasetWriter(root, load_scene("scenes/ci-small.yaml"))
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+    DatasetWriter(root, load_scene("scenes/ci-small.yaml")).close()   # the lock died with it
