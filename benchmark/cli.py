@@ -52,6 +52,12 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--spp", type=int, metavar="N", help="samples per pixel (overrides render.spp)")
     g.add_argument("--poses", type=_count, metavar="N", dest="max_poses",
                    help="render only the first N poses (a quick look)")
+    g.add_argument("--frames", type=_count, metavar="N", dest="max_frames",
+                   help="render only the poses of the first N frames (each pose gives one frame per "
+                        "LED count)")
+    g.add_argument("--seed", type=int, metavar="S",
+                   help="override the scene's seed: for a scene family (random rooms, layouts, "
+                        "cameras), another member of the family")
     g.add_argument("--executor", choices=("local", "dask"), default="local",
                    help="local: this machine (default); dask: a Dask cluster")
     g.add_argument("--workers", type=_count, metavar="N",
@@ -147,11 +153,14 @@ def _scene(args):
     if src.is_dir() and (src / "manifest.json").exists():   # a dataset: resume / repair it
         from .dataset import scene_of_dataset
 
+        if getattr(args, "seed", None) is not None:
+            raise ValueError(f"--seed: {src} is a dataset; its scene (and seed) are fixed")
         scene, meta = scene_of_dataset(src)
-        if getattr(args, "max_poses", None) is None and isinstance(meta.get("poses"), int):
+        if (getattr(args, "max_poses", None) is None and getattr(args, "max_frames", None) is None
+                and isinstance(meta.get("poses"), int)):
             args.max_poses = meta["poses"]
     else:
-        scene = load_scene(args.scene)
+        scene = load_scene(args.scene, seed=getattr(args, "seed", None))
     over = {}
     if getattr(args, "scale", None) is not None:
         over["scale"] = args.scale
@@ -161,6 +170,10 @@ def _scene(args):
         d = scene.to_dict()
         d["render"] = {**d["render"], **over}
         scene = scene_from_dict(d, f"{args.scene} (with --scale/--spp)")
+    if getattr(args, "max_frames", None) is not None:
+        per_pose = len(scene.leds.led_counts)
+        n = -(-args.max_frames // per_pose)
+        args.max_poses = n if args.max_poses is None else min(n, args.max_poses)
     return scene
 
 

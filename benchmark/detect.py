@@ -24,6 +24,17 @@ Pipeline (:func:`detect`):
    gate, one blob per LED (Hungarian assignment), the rest −1.  ``decoded``: the per-line gains are
    the blob's line profile; :func:`benchmark.occ.decode_frequency` (or ``decode_ook``) turns it into an
    id with a confidence; an id claimed by two blobs goes to the more confident one.
+
+**Speed** (a 12.8 MP frame in well under 0.1 s; :func:`detect_reference` is the same pipeline done
+the straightforward way, the yardstick of ``benchmarks/bench_detect.py`` and the tests).  On a big
+mono frame (≥ ``ROI_MIN_PIXELS``) the image is never converted as a whole: the background and noise
+come from a sparse grid of ``BG_SAMPLES`` pixels (a histogram for integer images), the lit and
+bright pixels are reduced to 8 × 8 blocks (one compare and a 64-bit "any" per block), the block
+components that could interact in step 2 (within keeping or merging reach, with room to spare) are
+grouped, and steps 1–4 run exactly as above inside each group's region, on that group's pixels
+only.  The disk fit's forward-difference Jacobian evaluates all its perturbed parameter vectors in
+one batch, and on the pixels near the ellipse's edge only (elsewhere a step leaves the coverage at
+exactly 0 or 1): the same numbers as scipy's ``2-point`` scheme, several times faster.
 """
 from __future__ import annotations
 
@@ -48,6 +59,10 @@ MAX_COMPONENTS = 4000
 FIT_MAX_PIXELS = 6000        # larger blobs are fitted on a band around the edge only
 STRIPE_MIN_VARIATION = 0.05  # line-gain variation (relative) above which a blob counts as striped
 _DEBUG: list | None = None   # set to a list to collect per-blob internals (development aid)
+ROI_MIN_PIXELS = 2_000_000   # mono frames this big are segmented in regions of interest only
+ROI_FACTOR = 8               # block size of the candidate search (block-max view)
+MAX_ROI_COMPONENTS = 1500    # a busier block view: the whole frame is segmented instead
+BG_SAMPLES = 2.5e5           # background and noise from about this many pixels (regions path)
 
 
 @dataclass
@@ -71,12 +86,26 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return img.astype(np.float32, copy=False)
 
 
-def background_noise(img: np.ndarray) -> tuple[float, float]:
-    """Robust background level and noise σ (median, 1.4826·MAD), from a subsample of big images."""
-    step = max(1, int(math.sqrt(img.size / 2e6)))
-    s = img[::step, ::step].ravel().astype(np.float64)
-    med = float(np.median(s))
-    mad = float(np.median(np.abs(s - med)))
+def background_noise(img: np.ndarray, max_samples: float = 2e6, offset: float = 0.0) -> tuple[float, float]:
+    """Robust background level and noise σ (median, 1.4826·MAD), from a subsample of big images
+    (a regular grid of about ``max_samples`` pixels); ``offset`` (the black level) is subtracted
+    from the samples only, in float32 as :func:`detect` does on the whole image."""
+    step = max(1, int(math.sqrt(img.size / max_samples)))
+    sub = img[::step, ::step]
+    if sub.dtype in (np.uint8, np.uint16) and float(offset).is_integer() and sub.size:
+        # integer samples: the same median and MAD from a histogram (no sort)
+        q = np.ascontiguousarray(sub).ravel()
+        vals, counts = np.unique(q, return_counts=True) if q.dtype == np.uint8 else _hist(q)
+        med = _weighted_median(vals.astype(np.float64) - offset, counts)
+        mad = _weighted_median(np.abs(vals.astype(np.float64) - offset - med), counts)
+        if 1.4826 * mad == 0.0:
+            s = q.astype(np.float64) - offset
+        else:
+            return med, 1.4826 * mad
+    else:
+        s = (to_gray(sub) - np.float32(offset)).ravel().astype(np.float64)
+        med = float(np.median(s))
+        mad = float(np.median(np.abs(s - med)))
     sigma = 1.4826 * mad
     if sigma == 0.0:
         # over half the pixels sit exactly at the background (noiseless, or quantised with little
@@ -86,16 +115,36 @@ def background_noise(img: np.ndarray) -> tuple[float, float]:
     return med, sigma
 
 
-def _default_saturation(img: np.ndarray) -> float | None:
+def _hist(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    h = np.bincount(q)
+    vals = np.nonzero(h)[0]
+    return vals, h[vals]
+
+
+def _weighted_median(x: np.ndarray, counts: np.ndarray) -> float:
+    """np.median of the sample holding each x[i] counts[i] times (the mean of the two middle
+    order statistics for an even count)."""
+    o = np.argsort(x, kind="stable")
+    x, c = x[o], np.cumsum(counts[o])
+    n = int(c[-1])
+    lo = float(x[np.searchsorted(c, (n - 1) // 2 + 1)])
+    hi = float(x[np.searchsorted(c, n // 2 + 1)])
+    return float(np.mean([lo, hi]))
+
+
+def _default_saturation(img: np.ndarray, top: float | None = None) -> float | None:
     if img.dtype == np.uint8:
         return 255.0
-    top = float(img.max()) if img.size else 0.0
+    if top is None:
+        top = float(img.max()) if img.size else 0.0
     if top <= 0:
         return None
     # an image clipped at its top value: many pixels sit exactly there, at (almost) 2^k − 1
-    n_top = int(np.count_nonzero(img == img.max()))
     full = 2 ** math.ceil(math.log2(top + 1)) - 1
-    return top if (n_top >= 3 and top >= 0.9 * full and np.issubdtype(img.dtype, np.integer)) else None
+    if not (top >= 0.9 * full and np.issubdtype(img.dtype, np.integer)):
+        return None
+    n_top = int(np.count_nonzero(img == top))
+    return top if n_top >= 3 else None
 
 
 # ----------------------------------------------------------------------------- segmentation
@@ -151,10 +200,15 @@ def _merge_pieces(stats: np.ndarray, aspect: float, max_gap_lines: float | None)
 
 
 def segment(img: np.ndarray, threshold: float, aspect: float = 1.0,
-            max_gap_lines: float | None = None, peak_min: float | None = None) -> list[Blob]:
+            max_gap_lines: float | None = None, peak_min: float | None = None,
+            allowed: np.ndarray | None = None) -> list[Blob]:
     """Lit pixels → connected components → merged blobs (bbox-local masks); a blob whose brightest
-    pixel stays below ``peak_min`` is noise that crossed the threshold, and is dropped."""
-    mask = (img > threshold).astype(np.uint8)
+    pixel stays below ``peak_min`` is noise that crossed the threshold, and is dropped.
+    ``allowed`` (bool, img's shape): only these pixels may be lit (a region of interest)."""
+    mask = img > threshold
+    if allowed is not None:
+        mask &= allowed
+    mask = mask.view(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return []
@@ -233,14 +287,38 @@ class DiskFit:
     ok: bool
 
 
+def _coverage_rows(P, xs, ys, with_d: bool = False):
+    """:func:`_coverage` for each row of P (k, ≥5) at once: (k, N) (and the signed distances)."""
+    P = np.asarray(P, dtype=float)
+    col = lambda f: np.array([f(q) for q in P])[:, None]      # noqa: E731 (scalars as in _coverage)
+    u0, v0 = P[:, 0:1], P[:, 1:2]
+    a, b = col(lambda q: math.exp(q[2])), col(lambda q: math.exp(q[3]))
+    c, s = col(lambda q: math.cos(q[4])), col(lambda q: math.sin(q[4]))
+    dx, dy = xs[None, :] - u0, ys[None, :] - v0
+    xr = c * dx + s * dy
+    yr = -s * dx + c * dy
+    qa, qb = xr / a, yr / b
+    rho = np.sqrt(qa * qa + qb * qb) + 1e-12
+    grad = np.sqrt((xr / (a * a)) ** 2 + (yr / (b * b)) ** 2) / rho + 1e-12
+    d = (rho - 1.0) / grad
+    cov = np.clip(0.5 - d, 0.0, 1.0)
+    return (cov, d) if with_d else cov
+
+
+_EPS_2POINT = float(np.finfo(float).eps) ** 0.5
+
+
 def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: tuple,
-             aspect: float, band_mask: np.ndarray | None = None) -> DiskFit:
+             aspect: float, band_mask: np.ndarray | None = None, batched: bool = True) -> DiskFit:
     """Fit the lit-disk model (ellipse × per-line gain) to a background-subtracted bbox image.
 
     ``axis`` 0: lines are rows (stripes across rows); 1: lines are columns.  ``init`` is
-    (u, v, a, b, phi) in bbox pixels.  Returns bbox-local results.
+    (u, v, a, b, phi) in bbox pixels.  Returns bbox-local results.  ``batched``: the Jacobian's
+    forward differences evaluated in one vectorised batch (else by scipy, one vector at a time;
+    the same steps, the same result, several times slower).
     """
     h, w = I.shape
+    h_img = h
     if band_mask is None:
         ys, xs = np.mgrid[0:h, 0:w]
         ys, xs = ys.ravel().astype(float), xs.ravel().astype(float)
@@ -264,22 +342,76 @@ def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: 
     sat_line = np.bincount(line, weights=sats.astype(float), minlength=n_lines) > 0
     has_sat = bool(sat_line.any()) and np.isfinite(satl)
 
-    def gains_of(cov, G):
-        num = np.bincount(line, weights=np.where(unsat, v * cov, 0.0), minlength=n_lines)
-        den = np.bincount(line, weights=np.where(unsat, cov * cov, 0.0), minlength=n_lines)
+    n_pix = len(vals)
+    v_unsat = np.where(unsat, v, 0.0)
+    any_sat = bool(sats.any())
+    last = {}                          # the coverage of the last single evaluation (for jac)
+
+    def resid_batch(P):
+        """Residuals of k parameter vectors at once (rows of P): (k, n_pix + 1), each row equal to
+        what the single-vector model gives (the same elementwise operations, the same sums)."""
+        return resid_of(P, _coverage_rows(P, xs, ys))
+
+    def resid_of(P, cov):
+        k = len(P)
+        cu = np.where(unsat, cov, 0.0) if any_sat else cov
+        idx = line[None, :] + n_lines * np.arange(k)[:, None] if k > 1 else line
+        num = np.bincount(idx.ravel(), weights=(v_unsat * cov).ravel(), minlength=k * n_lines)
+        den = np.bincount(idx.ravel(), weights=(cu * cov).ravel(), minlength=k * n_lines)
+        num, den = num.reshape(k, n_lines), den.reshape(k, n_lines)
         g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
         if has_sat:
-            g = np.where(sat_line, G, g)
-        return np.maximum(g, 0.0)
+            G = np.array([math.exp(q[5]) for q in P])
+            g = np.where(sat_line[None, :], G[:, None], g)
+        g = np.maximum(g, 0.0)
+        pred = g[:, line] * cov
+        out = np.empty((k, n_pix + 1))
+        if any_sat:
+            out[:, :n_pix] = np.where(unsat, v - pred, np.minimum(pred - satl, 0.0))
+        else:
+            np.subtract(v, pred, out=out[:, :n_pix])
+        # a weak prior for nearly degenerate blobs: the axis ratio of a fronto-parallel disk (fy/fx)
+        for j, q in enumerate(P):
+            want = log_aspect if abs(math.cos(q[4])) >= abs(math.sin(q[4])) else -log_aspect
+            out[j, n_pix] = prior_w * ((q[3] - q[2]) - want)
+        return out
 
     def resid(p):
-        cov = _coverage(p[:5], xs, ys)
-        g = gains_of(cov, math.exp(p[5]) if has_sat else 0.0)
-        pred = g[line] * cov
-        r = np.where(unsat, v - pred, np.minimum(pred - satl, 0.0))
-        # a weak prior for nearly degenerate blobs: the axis ratio of a fronto-parallel disk (fy/fx)
-        want = log_aspect if abs(math.cos(p[4])) >= abs(math.sin(p[4])) else -log_aspect
-        return np.concatenate([r, [prior_w * ((p[3] - p[2]) - want)]])
+        P = np.asarray(p, dtype=float)[None, :]
+        cov, d = _coverage_rows(P, xs, ys, with_d=True)
+        last.clear()
+        last[P.tobytes()] = (cov, d)
+        return resid_of(P, cov)[0]
+
+    def jac(p):
+        # forward differences with the steps of scipy's '2-point' scheme at diff_step=1e-4, all
+        # perturbed vectors evaluated in one batch
+        p = np.asarray(p, dtype=float)
+        sign = (p >= 0).astype(float) * 2 - 1
+        h = 1e-4 * sign * np.abs(p)
+        h = np.where((p + h) - p == 0, _EPS_2POINT * sign * np.maximum(1.0, np.abs(p)), h)
+        P = np.repeat(p[None, :], len(p) + 1, axis=0)
+        P[1 + np.arange(len(p)), np.arange(len(p))] += h
+        # A step moves the ellipse's edge by far less than a pixel: the pixels well inside or
+        # outside keep their coverage (exactly 1 or 0), and only a band around the edge needs
+        # the model evaluated again; the rest is the base point's (the same numbers as the full
+        # evaluation, at a fraction of its cost).
+        hit = last.get(P[:1].tobytes())
+        cov0, d0 = hit if hit is not None else _coverage_rows(P[:1], xs, ys, with_d=True)
+        reach = math.hypot(w, h_img) + math.hypot(p[0], p[1])
+        shift = (abs(h[0]) + abs(h[1]) + reach * (abs(math.expm1(h[2])) + abs(math.expm1(h[3]))
+                                                  + abs(h[4])))
+        band = np.abs(d0[0]) < 1.5 + 4.0 * shift
+        nb = int(band.sum())
+        if nb > 0.7 * n_pix or not np.all(np.isfinite(d0)):
+            R = resid_batch(P)
+        else:
+            bi = np.nonzero(band)[0]
+            cov = np.repeat(cov0, len(P), axis=0)
+            cov[1:, bi] = _coverage_rows(P[1:], xs[bi], ys[bi])
+            R = resid_of(P, cov)
+        dx = (p + h) - p
+        return ((R[1:] - R[0]) / dx[:, None]).T
 
     u, vv, a, b, phi = init
     p0 = [u, vv, math.log(max(a, 0.5)), math.log(max(b, 0.5)), phi]
@@ -289,8 +421,8 @@ def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: 
         xs_.append(0.1)
     p0 = np.array(p0, dtype=float)
     try:
-        sol = least_squares(resid, p0, method="lm", x_scale=np.array(xs_),
-                            diff_step=1e-4, max_nfev=400, ftol=1e-7, xtol=1e-7)
+        sol = least_squares(resid, p0, jac=jac if batched else "2-point", method="lm",
+                            x_scale=np.array(xs_), diff_step=1e-4, max_nfev=400, ftol=1e-7, xtol=1e-7)
         p = sol.x
         ok = bool(sol.status >= 0)       # 0: evaluation budget spent; the sanity check decides
     except Exception:
@@ -378,17 +510,138 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
     (default ``camera.row_time_s``).  ``gate_px``: oracle gating radius (default: the blob's radius
     + 2 px, at least 3 px, at most half the distance between expected centres).
     """
+    return _detect(image_dn, camera, leds, black_level=black_level, saturation_dn=saturation_dn,
+                   mode=mode, expected=expected, row_time_s=row_time_s, modulation=modulation,
+                   gate_px=gate_px, fast=True)
+
+
+def detect_reference(image_dn: np.ndarray, camera: Camera, leds: LedMap, **kw) -> Detections:
+    """:func:`detect` the slow, straightforward way (whole-frame float image, median over 2 M
+    pixels, components over the whole frame, scipy's own finite differences): the yardstick that
+    ``benchmarks/bench_detect.py`` and the tests hold the fast path to."""
+    return _detect(image_dn, camera, leds, fast=False, **kw)
+
+
+def _block_any(mask: np.ndarray, f: int) -> np.ndarray:
+    """(ceil(H/f), ceil(W/f)) bool: whether any pixel of each f×f block of a uint8 mask is set."""
+    H, W = mask.shape
+    if f == 8 and H % 8 == 0 and W % 8 == 0 and mask.flags.c_contiguous:
+        # eight bytes of a row at a time as one 64-bit word, then eight rows
+        packed = mask.view(np.uint64).reshape(H // 8, 8, W // 8)
+        return np.bitwise_or.reduce(packed, axis=1) != 0
+    return cv2.dilate(mask, np.ones((f, f), np.uint8), anchor=(0, 0))[::f, ::f] > 0
+
+
+def _candidate_rois(src: np.ndarray, t_lit: float, t_bright: float, aspect: float,
+                    f: int = ROI_FACTOR) -> list[tuple[int, int, int, int, np.ndarray]] | None:
+    """Regions of interest that hold every blob :func:`segment` can keep, from a block-max view.
+
+    ``src`` is the mono image (its own dtype); a pixel is lit above ``t_lit``, bright above
+    ``t_bright`` (both in ``src`` units, taken loosely: a region may hold more, never less).  The
+    lit pixels are reduced to f×f blocks (any lit pixel lights its block); block components that
+    could interact in :func:`segment` (a faint piece within keeping reach of a bright one, pieces
+    within merging distance: ≤ 1.3 · max(aspect, 1/aspect) · size + 2 px, plus a block) are
+    grouped; groups without a bright block are dropped.  Returns (y0, y1, x0, x1, allowed) per
+    group, ``allowed`` the group's own blocks at full resolution (other groups' pixels inside
+    the same box are not its business), or None when the frame is too busy for this to pay.
+    """
+    H, W = src.shape
+    if np.issubdtype(src.dtype, np.integer):
+        info = np.iinfo(src.dtype)
+        tl = int(min(max(math.floor(t_lit) - 1, info.min), info.max))
+        tb = int(min(max(math.floor(t_bright) - 1, info.min), info.max))
+        cvt = src.dtype in (np.uint8, np.uint16, np.int16)
+
+        def above(a, t):
+            return cv2.compare(a, t, cv2.CMP_GT) if cvt else (a > t).view(np.uint8)
+        tl_, tb_ = tl, tb
+    else:
+        marg = 1e-4 * max(abs(t_lit), abs(t_bright), 1e-30)
+        tl_, tb_ = t_lit - marg, t_bright - marg
+
+        def above(a, t):
+            return (a > t).view(np.uint8)
+    lit_s = _block_any(above(src, tl_), f)
+    # bright pixels only where something is lit: the block rows that hold lit blocks
+    bri_s = np.zeros_like(lit_s)
+    rows = np.flatnonzero(lit_s.any(axis=1))
+    if len(rows):
+        cuts = np.flatnonzero(np.diff(rows) > 1)
+        for r0, r1 in zip(np.r_[rows[0], rows[cuts + 1]], np.r_[rows[cuts], rows[-1]] + 1):
+            bri_s[r0:r1] = _block_any(above(src[r0 * f:min(r1 * f, H)], tb_), f)
+    n, lab, st, _ = cv2.connectedComponentsWithStats(lit_s.view(np.uint8), connectivity=8)
+    if n <= 1:
+        return []
+    if n - 1 > MAX_ROI_COMPONENTS:
+        return None
+    bright = np.unique(lab[bri_s & (lab > 0)])
+    if not len(bright):
+        return []
+    st = st[1:].astype(np.int64)
+    bx0, by0 = st[:, 0] * f, st[:, 1] * f
+    bx1, by1 = np.minimum((st[:, 0] + st[:, 2]) * f, W), np.minimum((st[:, 1] + st[:, 3]) * f, H)
+    size = np.maximum(bx1 - bx0, by1 - by0)
+    r = np.ceil(1.3 * max(aspect, 1.0 / aspect) * size + 3 + f)
+    # i's reach box meets j's box (or the other way round)
+    gx = np.maximum(bx0[:, None] - bx1[None, :], bx0[None, :] - bx1[:, None])
+    gy = np.maximum(by0[:, None] - by1[None, :], by0[None, :] - by1[:, None])
+    reach = np.maximum(r[:, None], r[None, :])
+    adj = (gx <= reach) & (gy <= reach)
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+    _, grp = connected_components(csr_matrix(adj), directed=False)
+    rois = []
+    for gid in np.unique(grp[bright - 1]):
+        members = np.nonzero(grp == gid)[0]
+        x0, y0 = int(bx0[members].min()), int(by0[members].min())
+        x1, y1 = int(bx1[members].max()), int(by1[members].max())
+        sy0, sx0 = y0 // f, x0 // f
+        sy1, sx1 = -(-y1 // f), -(-x1 // f)
+        own = np.isin(lab[sy0:sy1, sx0:sx1], members + 1)
+        allowed = np.repeat(np.repeat(own, f, axis=0), f, axis=1)
+        allowed = allowed[y0 - sy0 * f:y1 - sy0 * f, x0 - sx0 * f:x1 - sx0 * f]
+        rois.append((y0, y1, x0, x1, allowed))
+    rois.sort(key=lambda q: (q[0], q[2]))
+    return rois
+
+
+def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode="oracle",
+            expected=None, row_time_s=None, modulation=None, gate_px=None, fast=True) -> Detections:
     if mode not in ("oracle", "decoded"):
         raise ValueError(f"mode must be 'oracle' or 'decoded', got {mode!r}")
     raw = np.asarray(image_dn)
-    img = to_gray(raw) - np.float32(black_level)
+    mono = raw.ndim == 2 or (raw.ndim == 3 and raw.shape[2] == 1)
+    use_rois = fast and mono and raw.shape[0] * raw.shape[1] >= ROI_MIN_PIXELS
+    if use_rois:
+        # the big mono frame stays as it is; grey values (float32, black subtracted) are made
+        # only for the samples and regions that need them
+        src = raw if raw.ndim == 2 else raw[..., 0]
+        off = float(black_level)
+        img = None
+
+        def gray(y0, y1, x0, x1):
+            return to_gray(src[y0:y1, x0:x1]) - np.float32(black_level)
+        H, W = src.shape
+        cv_ok = src.dtype in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64)
+        top = float(cv2.minMaxLoc(src)[1]) if (cv_ok and src.size) else float(src.max())
+    else:
+        img = to_gray(raw) - np.float32(black_level)
+
+        def gray(y0, y1, x0, x1):
+            return img[y0:y1, x0:x1]
+        H, W = img.shape
     if saturation_dn is None:
-        sd = _default_saturation(raw if raw.ndim == 2 else raw[..., 1])
+        sd = (_default_saturation(src, top) if use_rois
+              else _default_saturation(raw if raw.ndim == 2 else raw[..., 1]))
         saturation_dn = sd
     sat_level = (float(saturation_dn) - black_level) if saturation_dn is not None else np.inf
     row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
-    bg, sigma = background_noise(img)
-    peak = float(img.max()) if img.size else 0.0
+    if use_rois:
+        bg, sigma = background_noise(src, BG_SAMPLES, offset=off)
+        peak = float(np.float32(top) - np.float32(black_level)) if src.size else 0.0
+    else:
+        bg, sigma = background_noise(img)
+        peak = float(img.max()) if img.size else 0.0
     if peak <= bg:
         return Detections.empty()
     thr = bg + max(K_SIGMA * sigma, REL_THRESHOLD * (peak - bg))
@@ -396,11 +649,23 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
     freqs = np.asarray(leds.frequency_hz, dtype=float) if leds is not None and len(leds) else np.zeros(0)
     fpos = freqs[freqs > 0]
     max_gap = (1.0 / (fpos.min() * row_time)) if (fpos.size and row_time > 0) else None
-    blobs = segment(img, thr, aspect, max_gap, peak_min=bg + 2.0 * (thr - bg))
+    peak_min = bg + 2.0 * (thr - bg)
+    rois = _candidate_rois(src, thr + off, peak_min + off, aspect) if use_rois else None
+    if rois is None:
+        if img is None:
+            img = to_gray(raw) - np.float32(black_level)
+        blobs = segment(img, thr, aspect, max_gap, peak_min=peak_min)
+    else:
+        blobs = []
+        for y0, y1, x0, x1, allowed in rois:
+            for bl in segment(gray(y0, y1, x0, x1), thr, aspect, max_gap, peak_min=peak_min,
+                              allowed=allowed):
+                bl.x0 += x0
+                bl.y0 += y0
+                blobs.append(bl)
     if not blobs:
         return Detections.empty()
 
-    H, W = img.shape
     rec = []
     axes = []
     for bl in blobs:
@@ -408,7 +673,7 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
         pad = 3
         x0, y0 = max(bl.x0 - pad, 0), max(bl.y0 - pad, 0)
         x1, y1 = min(bl.x0 + w + pad, W), min(bl.y0 + h + pad, H)
-        sub = img[y0:y1, x0:x1].astype(np.float64)
+        sub = gray(y0, y1, x0, x1).astype(np.float64)
         m = np.zeros(sub.shape, bool)
         m[bl.y0 - y0:bl.y0 - y0 + h, bl.x0 - x0:bl.x0 - x0 + w] = bl.mask
         # local background: the padded bbox ring outside the dilated blob
@@ -465,7 +730,7 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
             drop = near & ~sat_line
             keep = np.broadcast_to(~(drop[:, None] if axis == 0 else drop[None, :]), I.shape)
             band = keep.copy() if band is None else (band & keep)
-        fit = fit_disk(I, satm, sat_level, axis, init, aspect, band)
+        fit = fit_disk(I, satm, sat_level, axis, init, aspect, band, batched=fast)
         striped = False
         if fit.ok:
             sel = fit.chord >= 1.0

@@ -13,6 +13,7 @@ from typing import Any, Callable, Sequence
 
 EXECUTORS = ("local", "dask")
 IN_FLIGHT_PER_WORKER = 4       # tasks submitted ahead per worker slot
+CONNECT_TIMEOUT_S = 20         # to reach an external scheduler
 
 
 def _init_worker(threads: int) -> None:
@@ -124,7 +125,11 @@ def _run_dask(fn, tasks, on_done, workers, scheduler, bar, frames_per_task, retr
             lg.setLevel(logging.WARNING)
     cluster = None
     if scheduler:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as exc:
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ValueError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({msg})") from None
     else:
         n = workers or 2
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,

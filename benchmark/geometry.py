@@ -115,8 +115,9 @@ def led_map(scene: Scene) -> LedMap:
                   frequency_hz=freq, luminous_flux_lm=np.full(n, scene.leds.luminous_flux_lm))
 
 
-def poses(scene: Scene) -> list[Pose]:
-    """The scene's camera poses, in a fixed order; random draws are seeded per pose."""
+def poses(scene: Scene, limit: int | None = None) -> list[Pose]:
+    """The scene's camera poses, in a fixed order; random draws are seeded per pose.
+    ``limit``: only the first ``limit`` random poses (the same as the first of all of them)."""
     P = scene.poses
     out: list[Pose] = []
     if isinstance(P, GridPoses):
@@ -133,11 +134,15 @@ def poses(scene: Scene) -> list[Pose]:
                         R = rotvec_to_matrix(g.normal(0, np.radians(o.jitter_deg), 3)) @ R
                     out.append(Pose(i, np.array([x, y, z], dtype=float), R))
     else:
-        for i in range(P.count):
-            g = rng(scene.seed, "pose", i)
-            C = np.array([g.uniform(*P.x_m), g.uniform(*P.y_m), g.uniform(*P.z_m)])
-            R = phone_rotation(np.radians(g.uniform(*P.yaw_deg)), np.radians(g.uniform(*P.tilt_deg)),
-                               g.uniform(-np.pi, np.pi))
+        bx, by, bz = P.box(scene.room.size_m[:2])
+        tilt = P.tilt
+        az = np.radians(P.tilt_azimuth_deg)
+        for i in range(P.count if limit is None else min(limit, P.count)):
+            g = rng(scene.seed, "pose", i)       # one stream per pose: pose i does not depend on count
+            C = np.array([g.uniform(*bx), g.uniform(*by), g.uniform(*bz)])
+            yaw = np.radians(g.uniform(*P.yaw_deg))
+            t = tilt.sample(float(g.uniform(0.0, 1.0)))
+            R = phone_rotation(yaw, t, g.uniform(*az))
             out.append(Pose(i, C, R))
     return out
 

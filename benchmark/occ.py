@@ -189,6 +189,34 @@ def _fit(t, y, w, f, harmonics):
     return rss, amps
 
 
+def _grid_rss(t, y, w, grid, harmonics_for) -> np.ndarray:
+    """``_fit(t, y, w, f, harmonics_for(f))[0]`` for every f of ``grid``, the frequencies with
+    the same number of harmonics solved together (normal equations, batched; one at a time where
+    a system is singular)."""
+    out = np.empty(len(grid))
+    hs = np.array([harmonics_for(f) for f in grid])
+    sw = np.sqrt(w)
+    for h in np.unique(hs):
+        sel = np.nonzero(hs == h)[0]
+        ph = 2 * np.pi * grid[sel, None] * t[None, :]                       # (F, n)
+        cols = [np.ones_like(ph)]
+        for k in range(1, int(h) + 1):
+            cols += [np.cos(k * ph), np.sin(k * ph)]
+        A = np.stack(cols, axis=2)                                         # (F, n, m)
+        Aw = A * sw[None, :, None]
+        N = np.einsum("fni,fnj->fij", Aw, Aw)
+        b = np.einsum("fni,n->fi", Aw, y * sw)
+        try:
+            coef = np.linalg.solve(N, b[..., None])[..., 0]
+            if not np.all(np.isfinite(coef)) or np.linalg.cond(N).max() > 1e10:
+                raise np.linalg.LinAlgError
+            res = y[None, :] - np.einsum("fnj,fj->fn", A, coef)
+            out[sel] = np.sum(w[None, :] * res * res, axis=1)
+        except np.linalg.LinAlgError:
+            out[sel] = [_fit(t, y, w, f, int(h))[0] for f in grid[sel]]
+    return out
+
+
 def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_s: float,
                      candidates_hz: Sequence[float], *, min_explained: float = 0.35,
                      min_depth: float = 0.02) -> FrequencyDecode:
@@ -249,7 +277,7 @@ def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_
     spacing = np.min(np.diff(np.unique(cands))) if len(np.unique(cands)) > 1 else 0.25 * fb
     grid = fb + np.linspace(-0.5, 0.5, 41) * spacing
     grid = grid[grid > 0]
-    gs = np.array([_fit(t, y, w, f, harmonics_for(f))[0] for f in grid])
+    gs = _grid_rss(t, y, w, grid, harmonics_for)
     j = int(np.argmin(gs))
     if 0 < j < len(grid) - 1:
         d = gs[j - 1] - 2 * gs[j] + gs[j + 1]

@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import logging
 import os
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -20,6 +22,7 @@ from . import geometry
 from .camera import Camera
 from .dataset import (Dataset, DatasetWriter, atomic_write, leds_to_table, open_dataset, parse_ids)
 from .geometry import Pose, led_map, visible
+from .occluders import occluded
 from .records import Detections, ImuPrior, Observation
 from .scene import Scene, rng
 
@@ -63,7 +66,8 @@ def truth_tables(scene: Scene, frames: Sequence[FramePlan]) -> dict[str, pd.Data
     for fr in frames:
         p = fr.pose
         if p.pose_id not in vis_cache:
-            vis_cache[p.pose_id] = (visible(cam, p, leds), cam.project(leds.positions, p.R_wc, p.C))
+            vis_cache[p.pose_id] = (visible(cam, p, leds) & ~occluded(scene, p, leds),   # furniture
+                                    cam.project(leds.positions, p.R_wc, p.C))
         vis, uv = vis_cache[p.pose_id]
         active = np.zeros(len(leds), bool)
         active[list(fr.active)] = True
@@ -88,7 +92,7 @@ def sparse_poses(scene: Scene, frames: Sequence[FramePlan], min_leds: int = 3) -
     cam, leds = scene_camera(scene), led_map(scene)
     out = []
     for fr in frames:
-        n = int((visible(cam, fr.pose, leds)[list(fr.active)]).sum())
+        n = int(((visible(cam, fr.pose, leds) & ~occluded(scene, fr.pose, leds))[list(fr.active)]).sum())
         if n < min_leds:
             out.append((fr.pose.pose_id, fr.led_count, n))
     return out
@@ -109,6 +113,42 @@ def camera_json(scene: Scene) -> dict:
     return d
 
 
+_stage_stats = {"compose_s": 0.0, "noise_s": 0.0, "encode_s": 0.0, "write_s": 0.0}
+_stage_lock = threading.Lock()
+
+
+def stage_stats(reset: bool = False) -> dict:
+    """Thread-seconds spent (in this process) per stage of the render path outside Mitsuba:
+    composition, sensor noise, encoding, writing; ``reset`` zeroes them after reading."""
+    out = dict(_stage_stats)
+    if reset:
+        with _stage_lock:
+            _stage_stats.update(dict.fromkeys(_stage_stats, 0.0))
+    return out
+
+
+_malloc_tuned = False
+
+
+def _tune_malloc() -> None:
+    """Keep freed frame-sized buffers in glibc's heap (one arena) instead of returning them to the
+    kernel: each frame allocates and frees ~10 arrays of 51 MB at full resolution, and faulting
+    their pages in anew cost a third of the frames' CPU time in the kernel (measured).  A no-op
+    where the C library is not glibc."""
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    try:
+        import ctypes
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 1 << 30)       # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 1 << 31)       # M_TRIM_THRESHOLD
+        libc.mallopt(-8, 1)             # M_ARENA_MAX
+    except (OSError, AttributeError):
+        pass
+
+
 def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
                        keep_layers: bool = False) -> dict[str, bytes]:
     """One task: render a pose's layers, compose and expose each of its frames. Returns files."""
@@ -118,15 +158,36 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
 
     setup_variant(scene.render.variant)
     apply_drjit_threads()        # this worker's share of the cores (OCCBENCH_DRJIT_THREADS)
+    _tune_malloc()
     cam = scene_camera(scene)
     layers = render_pose(scene, cam, pose)
     sensor = Sensor.from_spec(scene.camera, scene.render.scale)
-    out: dict[str, bytes] = {}
-    for fr in frames:
+    sensor.electron_map, sensor.dsnu_map                 # the fixed maps, once, before the threads
+
+    def frame(fr: FramePlan) -> bytes:
+        # A frame's randomness is its own generator (seeded by its id): threads keep the bytes.
         g = rng(scene.seed, "frame", fr.frame_id)
+        t0 = time.perf_counter()
         radiance = compose(layers, list(fr.active), scene, fr.frame_id, g)
+        t1 = time.perf_counter()
         dn = sensor.capture(radiance, g)
-        out[fr.image] = encode(dn, scene.camera.sensor)
+        del radiance
+        t2 = time.perf_counter()
+        data = encode(dn, scene.camera.sensor)
+        t3 = time.perf_counter()
+        with _stage_lock:
+            for k, v in (("compose_s", t1 - t0), ("noise_s", t2 - t1), ("encode_s", t3 - t2)):
+                _stage_stats[k] += v
+        return data
+
+    # numpy, the noise and cv2.imencode release the GIL: the frames of a pose run in threads
+    n = max(1, min(len(frames), apply_drjit_threads() or os.cpu_count() or 1))
+    if n == 1:
+        out = {fr.image: frame(fr) for fr in frames}
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(n) as pool:
+            out = dict(zip([fr.image for fr in frames], pool.map(frame, frames)))
     if keep_layers:
         from .render import exr_bytes
         base = f"layers/pose_{pose.pose_id:04d}"
@@ -167,9 +228,11 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
     writer.commit("partial")
 
     def finished(pid: int, files: dict[str, bytes]) -> None:
+        t = time.perf_counter()
         for rel, data in files.items():
             writer.write(rel, data)
         writer.commit("partial")
+        _stage_stats["write_s"] += time.perf_counter() - t
 
     tasks = [(pid, (scene, by_pose[pid][0].pose, by_pose[pid], keep_layers)) for pid in todo]
     run_tasks(render_pose_frames, tasks, finished, executor=executor, workers=workers,
@@ -192,12 +255,28 @@ def imu_prior(row, scene: Scene) -> ImuPrior:
                     np.radians(scene.imu.yaw_sigma_deg))
 
 
+def _detect_workers(n_frames: int) -> int:
+    """Processes for detection: ``OCCBENCH_DETECT_WORKERS``, else the CPUs this process may use."""
+    env = os.environ.get("OCCBENCH_DETECT_WORKERS", "").strip()
+    if env.isdigit() and int(env) > 0:
+        n = int(env)
+    else:
+        n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(n, 8, n_frames))
+
+
+def _detect_task(task) -> Detections:
+    """One frame: decode its image file and detect (a worker process's unit of work)."""
+    from .detect import detect
+    from .sensor import decode
+
+    path, camera, leds, kw = task
+    return detect(decode(path), camera, leds, **kw)
+
+
 def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> pd.DataFrame:
     """Run the detector on every frame; one row per blob found."""
     from tqdm import tqdm
-
-    from .detect import detect
-    from .sensor import decode
 
     _, led_pixels = ds.truth() if mode == "oracle" else (None, None)
     photometric = ds.camera_json.get("photometric", {})
@@ -205,16 +284,36 @@ def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> p
     black = float(photometric.get("black_level_dn", ds.scene.camera.sensor.black_level_dn))
     sat = photometric.get("saturation_dn")
     rows = []
-    for fr in tqdm(list(ds.frames.itertuples(index=False)), desc="detect", unit="frame",
-                   disable=not progress, leave=False):
-        img = decode(ds.image_path(fr.image))
+    frames = list(ds.frames.itertuples(index=False))
+    tasks = []
+    for fr in frames:
         expected = None
         if led_pixels is not None:
             lp = led_pixels[(led_pixels.frame_id == fr.frame_id) & (led_pixels.visible == 1)]
             expected = {int(r.led_id): (float(r.u_px), float(r.v_px)) for r in lp.itertuples()}
-        d = detect(img, ds.camera, ds.leds, black_level=black, saturation_dn=sat, mode=mode,
-                   expected=expected, row_time_s=ds.camera.row_time_s,
-                   modulation=ds.scene.leds.modulation)
+        tasks.append((str(ds.image_path(fr.image)), ds.camera, ds.leds,
+                      dict(black_level=black, saturation_dn=sat, mode=mode, expected=expected,
+                           row_time_s=ds.camera.row_time_s, modulation=ds.scene.leds.modulation)))
+    # PNG decoding (~0.1 s for a 12.8 MP 16-bit frame) and detection run in worker processes
+    # when the dataset is big enough for that to pay
+    n_px = ds.camera.width * ds.camera.height * len(frames)
+    workers = _detect_workers(len(frames)) if n_px >= 200e6 else 1
+    if workers > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        with ProcessPoolExecutor(workers, mp_context=ctx) as ex:
+            try:
+                results = list(tqdm(ex.map(_detect_task, tasks, chunksize=2), total=len(tasks),
+                                    desc="detect", unit="frame", disable=not progress, leave=False))
+            except BaseException:
+                ex.shutdown(wait=True, cancel_futures=True)     # a bad image: stop, do not finish
+                raise
+    else:
+        results = (_detect_task(t) for t in tqdm(tasks, desc="detect", unit="frame",
+                                                 disable=not progress, leave=False))
+    for fr, d in zip(frames, results):
         for i in range(len(d)):
             rows.append({"frame_id": int(fr.frame_id), "led_id": int(d.led_id[i]), "u_px": float(d.u[i]),
                          "v_px": float(d.v[i]), "area_px": float(d.area[i]), "flux": float(d.flux[i]),

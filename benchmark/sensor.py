@@ -9,6 +9,8 @@ Chain (one pixel, one frame), with the units of DESIGN.md:
    (PRNU fixed per camera: a seeded normal map with standard deviation ``prnu``);
 3. shot noise Poisson(μ_e), dark current Poisson(``dark_current_e_per_s`` · t_exp), DSNU (a fixed
    per-pixel offset in e⁻, seeded, standard deviation ``dsnu_e``), read noise Normal(0, ``read_noise_e``);
+   (drawn in float32 over the whole frame; the two Poisson counts as one of their summed mean, and
+   above ``NORMAL_MIN_E`` = 500 e⁻ as its normal approximation, see :meth:`Sensor.capture_raw`);
 4. full-well clip, with the excess charge blooming into the neighbouring pixels along the readout
    direction (``readout: rows`` → up and down the columns, ``columns`` → along the rows): at each
    step a saturated pixel hands a quarter of its excess to each of its two neighbours and its
@@ -128,22 +130,58 @@ class Sensor:
             raise ValueError("radiance must be finite and non-negative")
         return np.maximum(L * (self.electrons_per_radiance * self.falloff) * self.prnu_map, 0.0)
 
+    @property
+    def electron_map(self) -> np.ndarray:
+        """Mean e⁻ per (W m⁻² sr⁻¹) per pixel, PRNU and cos⁴θ included: (H, W) float32."""
+        if "emap" not in self._cache:
+            self._cache["emap"] = np.maximum(self.electrons_per_radiance * self.falloff
+                                             * self.prnu_map, 0.0).astype(np.float32)
+        return self._cache["emap"]
+
     def capture_raw(self, radiance_hw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """The raw frame (EMVA 1288 stages 1–5), uint16 DN."""
+        """The raw frame (EMVA 1288 stages 1–5), uint16 DN.
+
+        Vectorised in float32.  Shot noise and dark current are one Poisson draw of their summed
+        mean (exact: independent Poisson counts add); it is drawn exactly (:func:`poisson_small`,
+        numpy's Poisson) below :data:`NORMAL_MIN_E` e⁻ and as the normal approximation
+        N(μ, μ) above it (skew 1/√μ ≤ 0.045), where it merges with the read noise into one draw.
+        """
         s = self.spec
-        mu = self.mean_electrons(radiance_hw)
-        e = rng.poisson(mu).astype(np.float64)
+        L = np.asarray(radiance_hw, dtype=np.float32)
+        if L.shape != self.shape:
+            raise ValueError(f"radiance has shape {L.shape}, the sensor is {self.shape} (H, W)")
+        lo, hi = L.min(), L.max()
+        if not (lo >= 0 and np.isfinite(hi)):
+            raise ValueError("radiance must be finite and non-negative")
+        mu = np.multiply(L, self.electron_map, dtype=np.float32)
         dark_mu = s.dark_current_e_per_s * s.exposure_s
         if dark_mu > 0:
-            e += rng.poisson(dark_mu, size=e.shape)
+            mu += np.float32(dark_mu)
+        flat = mu.reshape(-1)
+        e = poisson_small(flat, rng, NORMAL_MIN_E)          # 0 where μ >= NORMAL_MIN_E
+        big = np.flatnonzero(flat >= NORMAL_MIN_E)
+        r2 = np.float32(s.read_noise_e ** 2)
+        if s.read_noise_e > 0 or big.size:
+            z = rng.standard_normal(flat.shape, dtype=np.float32)
+            if big.size:
+                mb = flat[big]
+                zb = z[big]
+            z *= np.float32(s.read_noise_e)
+            if big.size:
+                z[big] = zb * np.sqrt(mb + r2)
+                e[big] = mb
+            e += z
+        e = e.reshape(self.shape)
         e += self.dsnu_map
-        if s.read_noise_e > 0:
-            e += rng.normal(0.0, s.read_noise_e, size=e.shape)
-        if s.blooming:
-            e = bloom(e, s.full_well_e, axis=0 if s.readout == "rows" else 1)
-        e = np.minimum(e, s.full_well_e)
-        dn = np.floor(e * s.gain_dn_per_e + s.black_level_dn + 0.5)
-        return np.clip(dn, 0, self.max_dn).astype(np.uint16)
+        if s.blooming and e.max() > s.full_well_e:
+            e = bloom(e.astype(np.float64), s.full_well_e,
+                      axis=0 if s.readout == "rows" else 1).astype(np.float32)
+        np.minimum(e, np.float32(s.full_well_e), out=e)
+        e *= np.float32(s.gain_dn_per_e)
+        e += np.float32(s.black_level_dn + 0.5)
+        np.floor(e, out=e)
+        np.clip(e, 0, self.max_dn, out=e)
+        return e.astype(np.uint16)
 
     def isp(self, raw: np.ndarray) -> np.ndarray:
         """Phone ISP on a raw frame: → (H, W) or (H, W, 3) uint16 (png16) or uint8 (jpeg)."""
@@ -174,6 +212,49 @@ class Sensor:
 _FALLOFF_CACHE: dict = {}
 _PATTERN_CACHE: dict = {}
 FALLOFF_STEP = 16     # cos⁴θ is smooth: exact on a coarse grid, bilinear in between
+
+
+NORMAL_MIN_E = 500.0   # mean e⁻ from which shot noise is drawn as its normal approximation
+POISSON_INVERSION_MAX = 8.0   # below this mean, Poisson by vectorised inversion
+
+
+def poisson_small(mu: np.ndarray, rng: np.random.Generator, upper: float) -> np.ndarray:
+    """Poisson(mu) as float32 for the entries of the 1-D float32 ``mu`` below ``upper`` (0 for the
+    others): by vectorised inversion (one uniform per entry, the search carried on only by the
+    entries still above the CDF) below :data:`POISSON_INVERSION_MAX`, numpy's Poisson between."""
+    n = mu.size
+    out = np.zeros(n, dtype=np.float32)
+    u = rng.random(n, dtype=np.float32)
+    inv = mu < np.float32(POISSON_INVERSION_MAX)
+    p = np.exp(-mu)                                        # P(X = 0)
+    idx = np.flatnonzero(inv & (u > p))                    # entries with X >= 1
+    if idx.size:
+        m, uu, pk = mu[idx], u[idx], p[idx]
+        F, cnt = pk.copy(), np.ones(idx.size, dtype=np.float32)
+        k, live, levels = 1, idx.size, []
+        while True:          # X = min{k : u <= F_k}; F grows, so a finished entry stays finished
+            pk *= m
+            pk *= np.float32(1.0 / k)
+            F += pk
+            go = uu > F
+            n = int(np.count_nonzero(go))
+            if n == 0 or k >= 200:         # (float32 CDF: a tail under 1e-7 ends the search)
+                break
+            cnt += go
+            k += 1
+            if 16 * n < live:              # carry on with the entries still searching
+                sel = np.flatnonzero(go)
+                levels.append((cnt, sel))
+                m, uu, pk, F, cnt = m[sel], uu[sel], pk[sel], F[sel], cnt[sel]
+                live = n
+        for parent, sel in reversed(levels):
+            parent[sel] = cnt
+            cnt = parent
+        out[idx] = cnt
+    mid = np.flatnonzero(~inv & (mu < np.float32(upper)))
+    if mid.size:
+        out[mid] = rng.poisson(mu[mid].astype(np.float64))
+    return out
 
 
 def _falloff(cam: Camera) -> np.ndarray:
@@ -288,15 +369,21 @@ def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = Non
     waves = led_waveforms(scene.leds.modulation, active, scene.seed)
     out = ambient.astype(np.float32, copy=True)
     weights = {}
+    # sparse layers (benchmark.render.LedLayers) add themselves without being made dense
+    sparse = hasattr(led_layers, "add_weighted")
     for i in active:
         if i not in led_layers:
             raise KeyError(f"no layer for active LED {i}")
-        lay = np.asarray(led_layers[i], dtype=np.float32)
-        if lay.shape != (H, W):
-            raise ValueError(f"layer of LED {i} has shape {lay.shape}, ambient {(H, W)}")
+        lay = None if sparse else np.asarray(led_layers[i], dtype=np.float32)
+        shape = tuple(led_layers.shape_of(i)) if sparse else lay.shape
+        if shape != (H, W):
+            raise ValueError(f"layer of LED {i} has shape {shape}, ambient {(H, W)}")
         w = line_weights(waves[i], n_lines, t0, line_time, s.exposure_s).astype(np.float32)
         weights[i] = w
-        out += lay * (w[:, None] if s.readout == "rows" else w[None, :])
+        if not sparse:
+            out += lay * (w[:, None] if s.readout == "rows" else w[None, :])
+    if sparse:
+        led_layers.add_weighted(out, weights, 0 if s.readout == "rows" else 1)
     return (out, weights, t0) if return_weights else out
 
 
@@ -367,7 +454,11 @@ def encode(dn: np.ndarray, sensor_spec: SensorSpec) -> bytes:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(sensor_spec.jpeg_quality),
                                              cv2.IMWRITE_JPEG_OPTIMIZE, 0])
     else:
-        ok, buf = cv2.imencode(".png", img.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 3])
+        # zlib level 1, no PNG row filter: a noisy 12.8 MP frame encodes ~4x faster than with
+        # libpng's adaptive filters at level 3, and the file is no larger (measured)
+        ok, buf = cv2.imencode(".png", img.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 1,
+                                                               cv2.IMWRITE_PNG_FILTER,
+                                                               cv2.IMWRITE_PNG_FILTER_NONE])
     if not ok:
         raise ValueError("OpenCV could not encode the image")
     return buf.tobytes()

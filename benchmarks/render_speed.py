@@ -9,6 +9,12 @@ Rows (issue 7):
   render), timed on ``--before-poses`` poses and extrapolated to all of them;
 - after: the split render (``method='full'`` → ``'split'``) of every pose and layer, split into
   time inside Mitsuba and outside it.
+- occbench render: the whole ``occbench render`` path (:func:`benchmark.pipeline.render_dataset`
+  into a temporary folder, in this process, from a cold renderer: scene build, kernel compiles,
+  rendering, composition, sensor noise, PNG encoding, writes) of every frame of the poses, split
+  into time inside Mitsuba and outside, and the stages outside (thread-seconds: the frames of a
+  pose run in threads, so the stages can sum to more than their wall time); ``--no-pipeline``
+  skips it.
 ``--quality`` adds, for the first pose: LED centroids of the split layers against a
 ``--ref-spp`` (4096) plain path-traced crop around each LED, and the split frame's background
 radiance against the naive frame (global mean, and per 16 x 16 block outside the LEDs).
@@ -47,6 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--led-spp", type=int, default=None, help="direct-image spp (scene's)")
     ap.add_argument("--naive-spp", type=int, default=16)
     ap.add_argument("--before-poses", type=int, default=1, help="0 skips the 'before' row")
+    ap.add_argument("--no-pipeline", action="store_true", help="skip the occbench render row")
     ap.add_argument("--quality", action="store_true")
     ap.add_argument("--ref-spp", type=int, default=4096)
     a = ap.parse_args(argv)
@@ -62,6 +69,25 @@ def main(argv=None) -> int:
           f"{' + ambient' if scene.room.ambient.type != 'none' else ''}; spp {spp}, led_spp "
           f"{led_spp}, naive {a.naive_spp} spp; variant {R.setup_variant(scene.render.variant)}, "
           f"{os.cpu_count()} CPUs", flush=True)
+
+    pipe = None
+    if not a.no_pipeline:       # first, from a cold renderer, as `occbench render` runs
+        import tempfile
+        from benchmark import pipeline as PL
+        psc = scene.model_copy(update={"render": scene.render.model_copy(
+            update={"scale": a.scale, "spp": spp, "led_spp": led_spp})})
+        R.reset_stats()
+        PL.stage_stats(reset=True)
+        with tempfile.TemporaryDirectory(prefix="occbench-render-speed-") as tmp:
+            t = time.perf_counter()
+            PL.render_dataset(psc, tmp, progress=False, max_poses=len(P))
+            t_pipe = time.perf_counter() - t
+            n_frames = len(list((__import__("pathlib").Path(tmp) / "images").iterdir()))
+        pipe = (t_pipe, R.stats()["mitsuba_s"], PL.stage_stats(reset=True), n_frames)
+        rss_p = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
+        print(f"occbench render, {len(P)} poses, {n_frames} frames: {t_pipe:.1f} s; peak RSS "
+              f"{rss_p:.2f} GiB", flush=True)
+        R.clear_cache()
 
     t = time.perf_counter()
     R.render_pose(scene, cam, P[0], spp=1, led_spp=1)        # scene build + kernel compiles
@@ -100,13 +126,25 @@ def main(argv=None) -> int:
              " layers", t_after),
             ("  inside Mitsuba", st["mitsuba_s"]),
             ("  outside Mitsuba", t_after - st["mitsuba_s"])]
-    print(f"\n{'what':<48} {'wall s':>9} {'x naive':>8}")
-    for name, v in rows:
-        print(f"{name:<48} {v:9.2f} {v / t_naive:8.2f}")
-    print(f"{'  outside Mitsuba, share of after':<48} {'':>9} "
+    share = {}
+    if pipe:
+        t_pipe, mits, st_p, n_frames = pipe
+        rows += [(f"occbench render: {len(P)} poses, {n_frames} frames, all stages", t_pipe),
+                 ("  inside Mitsuba", mits),
+                 ("  outside Mitsuba (build, compose, noise, encode, write)", t_pipe - mits),
+                 ("    compose (thread-s)", st_p["compose_s"]),
+                 ("    noise (thread-s)", st_p["noise_s"]),
+                 ("    encode png (thread-s)", st_p["encode_s"]),
+                 ("    write (wall)", st_p["write_s"])]
+        share = {len(rows) - 5: (t_pipe - mits) / t_pipe, len(rows) - 6: mits / t_pipe}
+    print(f"\n{'what':<60} {'wall s':>9} {'x naive':>8} {'share':>7}")
+    for k, (name, v) in enumerate(rows):
+        sh = f"{share[k]:7.1%}" if k in share else ""
+        print(f"{name:<60} {v:9.2f} {v / t_naive:8.2f} {sh:>7}")
+    print(f"{'  outside Mitsuba, share of after':<60} {'':>9} "
           f"{(t_after - st['mitsuba_s']) / t_after:8.1%}")
     if t_before:
-        print(f"{'speed-up after vs before':<48} {'':>9} {t_before / t_after:8.1f}")
+        print(f"{'speed-up after vs before':<60} {'':>9} {t_before / t_after:8.1f}")
     print(f"setup (scene build, kernel compiles): {t_setup:.2f} s; samples traced (after): "
           f"{st['samples'] / 1e6:.1f} M in {st['renders']} renders; peak RSS {rss:.2f} GiB")
 

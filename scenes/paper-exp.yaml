@@ -29,4 +29,4 @@ poses:
   z_m: 0.0
   orientation: {yaw_deg: 0, tilt_deg: 0, jitter_deg: 0}
 imu: {tilt_sigma_deg: 0.5, yaw_sigma_deg: 3.0}
-render: {variant: llvm_ad_rgb, spp: 16, max_depth: 4, scale: 0.25}
+render: {variant: llvm_ad_rgb, spp: 16, max_depth: 4}   # full resolution (scale 1)

@@ -29,4 +29,4 @@ poses:
   z_m: 0.0
   orientation: {yaw_deg: 0, tilt_deg: 0, jitter_deg: 0}   # chosen: phone flat on the floor
 imu: {tilt_sigma_deg: 0.5, yaw_sigma_deg: 3.0}            # chosen: typical phone sensors
-render: {variant: llvm_ad_rgb, spp: 16, max_depth: 4, scale: 0.25}   # scale 0.25 until the fast path lands
+render: {variant: llvm_ad_rgb, spp: 16, max_depth: 4}   # the study's full 3096 x 4128 (benchmarks/render_speed.py)

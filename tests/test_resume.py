@@ -10,7 +10,6 @@ import time
 import numpy as np
 import pytest
 
-from benchmark.cli import main
 from benchmark.dataset import JOURNAL, LOCK, TMP_RE, DatasetError, DatasetWriter, open_dataset
 from benchmark.scene import load_scene
 
@@ -91,7 +90,10 @@ def test_stale_temporaries_and_a_torn_journal_are_ignored_and_cleaned(clean, tmp
     # the reader refuses the incomplete dataset, naming the repair, and never reads temporaries
     with pytest.raises(DatasetError, match=r"incomplete.*occbench render .* --resume"):
         open_dataset(root)
-    assert main(["--quiet", "render", str(root), "--out", str(root)]) == 0
+    # (a subprocess, like the clean run: the same code renders both)
+    r = subprocess.run([sys.executable, "-m", "benchmark.cli", "--quiet", "render", str(root), "--out", str(root)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
     assert victim.read_bytes() == data
     assert not stale.exists() and not (root / JOURNAL).exists() and not (root / LOCK).exists()
     assert (root / "manifest.json").read_bytes() == (ref_root / "manifest.json").read_bytes()

@@ -51,7 +51,7 @@ def edit(path, value, delete=False):
 
 BAD = [
     ("unknown key", edit("room.colour", "blue"), "room.colour", "unknown key"),
-    ("missing key", edit("leds.height_m", None, delete=True), "leds.height_m", "missing"),
+    ("missing key", edit("leds.shape", None, delete=True), "leds.shape", "missing"),
     ("wrong type", edit("leds.luminous_flux_lm", "bright"), "leds.luminous_flux_lm", "number"),
     ("negative size", edit("room.size_m", [2.0, -1.0, 2.2]), "room.size_m", "greater than"),
     ("LED outside", edit("leds.layout.center_m", [5.0, 1.0]), "leds.layout", "outside the room"),

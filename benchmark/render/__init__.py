@@ -30,6 +30,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any, Callable
 
 import numpy as np
@@ -40,7 +41,7 @@ from ..scene import Scene, seed_int
 from . import windows
 from .variant import any_variant, setup_variant
 
-__all__ = ["PoseLayers", "render_pose", "render_naive", "setup_variant", "exr_bytes",
+__all__ = ["PoseLayers", "LedLayers", "SparseLayer", "render_pose", "render_naive", "setup_variant", "exr_bytes",
            "read_exr", "channel_groups", "clear_cache", "METHODS", "led_spp_of", "stats",
            "reset_stats"]
 
@@ -66,19 +67,99 @@ def reset_stats() -> None:
     _stats.update(mitsuba_s=0.0, renders=0, samples=0)
 
 
+@dataclass(eq=False)
+class SparseLayer:
+    """One emitter's layer as rendered by the split path: bounce light binned f x f (``bounce``,
+    (ceil(H/f), ceil(W/f)) float32) plus the direct image in a few windows (``tiles``: (x0, y0,
+    (h, w) float32)).  :meth:`dense` is the (H, W) layer; compositions need not build it."""
+    bounce: np.ndarray
+    f: int
+    shape: tuple[int, int]
+    tiles: list
+
+    def dense(self) -> np.ndarray:
+        H, W = self.shape
+        out = windows.upsample(self.bounce, self.f, W, H)
+        for x0, y0, t in self.tiles:
+            out[y0:y0 + t.shape[0], x0:x0 + t.shape[1]] += t
+        return out
+
+
+class LedLayers(Mapping):
+    """led_id -> (H, W) float32 layer (a mapping; a sparse layer is made dense on each access).
+
+    :meth:`add_weighted` adds ``sum_i w_i(line) * layer_i`` to a frame without making the layers
+    dense: the bilinear upsampling is separable, so the weighted sum of the bounce images is
+    upsampled along the lines (rows for row readout) per LED at the binned width, summed, and
+    upsampled across once for all LEDs."""
+
+    def __init__(self, layers: dict):
+        self._layers = dict(sorted(layers.items()))
+
+    def __getitem__(self, i):
+        v = self._layers[i]
+        return v.dense() if isinstance(v, SparseLayer) else v
+
+    def __iter__(self):
+        return iter(self._layers)
+
+    def __len__(self):
+        return len(self._layers)
+
+    def shape_of(self, i) -> tuple[int, int]:
+        v = self._layers[i]
+        return tuple(v.shape)
+
+    def add_weighted(self, out: np.ndarray, weights: dict, axis: int) -> None:
+        """``out += sum_i weights[i][:, None] * layer_i`` (``axis=0``, one weight per row) or
+        ``weights[i][None, :]`` (``axis=1``, per column), in place, float32."""
+        import cv2
+        H, W = out.shape
+        acc, f = None, None
+        for i, w in weights.items():
+            v = self._layers[i]
+            w = np.asarray(w, dtype=np.float32)
+            if not isinstance(v, SparseLayer) or v.f == 1:
+                d = self[i] if not isinstance(v, SparseLayer) else None
+                if d is None:
+                    d = v.bounce[:H, :W]
+                out += d * (w[:, None] if axis == 0 else w[None, :])
+            else:
+                h, wd = v.bounce.shape
+                f = v.f
+                if axis == 0:   # upsample along the rows only, at the binned width
+                    part = cv2.resize(v.bounce, (wd, h * f), interpolation=cv2.INTER_LINEAR)[:H]
+                    part *= w[:, None]
+                else:
+                    part = cv2.resize(v.bounce, (wd * f, h), interpolation=cv2.INTER_LINEAR)[:, :W]
+                    part *= w[None, :]
+                acc = part if acc is None else np.add(acc, part, out=acc)
+            if isinstance(v, SparseLayer):
+                for x0, y0, t in v.tiles:
+                    ww = w[y0:y0 + t.shape[0], None] if axis == 0 else w[None, x0:x0 + t.shape[1]]
+                    out[y0:y0 + t.shape[0], x0:x0 + t.shape[1]] += t * ww
+        if acc is not None:
+            if axis == 0:
+                up = cv2.resize(acc, (acc.shape[1] * f, H), interpolation=cv2.INTER_LINEAR)[:, :W]
+            else:
+                up = cv2.resize(acc, (W, acc.shape[0] * f), interpolation=cv2.INTER_LINEAR)[:H]
+            out += up
+
+
 @dataclass(frozen=True, eq=False)
 class PoseLayers:
     pose_id: int
     ambient: np.ndarray          # (H, W) float32 radiance, W m^-2 sr^-1 (zeros if no ambient light)
-    leds: dict[int, np.ndarray]  # led_id -> (H, W) float32 radiance of that LED alone incl. bounce
+    leds: Mapping                # led_id -> (H, W) float32 radiance of that LED alone incl. bounce
+    #                              (a dict, or a :class:`LedLayers` of sparse split-render layers)
 
     def compose(self, weights: dict[int, float] | None = None, ambient: float = 1.0) -> np.ndarray:
         """``ambient * ambient_layer + sum_i weights[i] * led_layer_i`` (all LEDs at 1 by default)."""
         out = self.ambient.astype(np.float32) * np.float32(ambient)
-        for i, layer in self.leds.items():
+        for i in self.leds:
             w = 1.0 if weights is None else weights.get(i, 0.0)
             if w:
-                out = out + np.float32(w) * layer
+                out = out + np.float32(w) * self.leds[i]
         return out
 
 
@@ -263,18 +344,20 @@ def render_pose(scene: Scene, camera: Camera, pose: Pose, *, spp: int | None = N
     ambient = layers.pop(AMBIENT_KEY, None)
     if ambient is None:
         ambient = np.zeros((H, W), dtype=np.float32)
+    elif isinstance(ambient, SparseLayer):
+        ambient = ambient.dense()
     leds = {int(k.split("_")[1]): v for k, v in layers.items()}
-    return PoseLayers(pose_id=pose.pose_id, ambient=ambient, leds=dict(sorted(leds.items())))
+    return PoseLayers(pose_id=pose.pose_id, ambient=ambient, leds=LedLayers(leds))
 
 
 def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
-                  seed: int) -> list[np.ndarray]:
-    """Bounce over the frame (binned where large) + direct images in windows: one (H, W)
-    float32 layer per emitter of ``keys``."""
+                  seed: int) -> list[SparseLayer]:
+    """Bounce over the frame (binned where large) + direct images in windows: one sparse
+    (H, W) layer per emitter of ``keys``."""
     cam, f = r.camera, r.bounce_f
     bounce = r.render(spp=spp, seed=seed, sensor=r.sensor("bounce"),
                       integrator=r.integrator("bounce"))
-    out = [windows.upsample(np.ascontiguousarray(bounce[..., c]), f, cam.width, cam.height)
+    out = [SparseLayer(np.ascontiguousarray(bounce[..., c]), f, (cam.height, cam.width), [])
            for c in range(len(keys))]
     from .builder import emitters
     em = {e.key: e for e in emitters(r.scene)}
@@ -297,12 +380,12 @@ def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
         for j, (c, (x0, y0, _, _)) in enumerate(boxes):
             tile = img[j * wh:(j + 1) * wh, :, c]
             h, w = min(wh, cam.height - y0), min(ww, cam.width - x0)
-            out[c][y0:y0 + h, x0:x0 + w] += tile[:h, :w]
+            out[c].tiles.append((x0, y0, np.ascontiguousarray(tile[:h, :w])))
     if whole:   # a disk the windows cannot bound: its direct image over the whole frame
         img = r.render(spp=spp, seed=seed_int(seed, "direct-frame"),
                        integrator=r.integrator("path", max_depth=1))
         for c in whole:
-            out[c] += img[..., c]
+            out[c].tiles.append((0, 0, np.ascontiguousarray(img[..., c])))
     return out
 
 

@@ -97,7 +97,7 @@ def room_shapes(scene: Scene) -> dict:
     rect = lambda c, n, u, su, sv, rho: {  # noqa: E731
         "type": "rectangle", "to_world": T(_frame(c, n, u, su, sv)), "bsdf": _diffuse(rho)}
     ex, ey, ez = np.eye(3)
-    return {
+    shapes = {
         "floor": rect([W / 2, D / 2, 0.0], ez, ex, W / 2, D / 2, m.floor.reflectance),
         "ceiling": rect([W / 2, D / 2, Hc], -ez, ex, W / 2, D / 2, m.ceiling.reflectance),
         "wall_x0": rect([0.0, D / 2, Hc / 2], ex, ey, D / 2, Hc / 2, m.walls.reflectance),
@@ -105,6 +105,14 @@ def room_shapes(scene: Scene) -> dict:
         "wall_y0": rect([W / 2, 0.0, Hc / 2], ey, ex, W / 2, Hc / 2, m.walls.reflectance),
         "wall_y1": rect([W / 2, D, Hc / 2], -ey, ex, W / 2, Hc / 2, m.walls.reflectance),
     }
+    # procedural (grey) textures: a bitmap reflectance over the rectangle's (u, v) = its extent
+    from ..textures import diffuse
+    for name, mat, size in (("floor", m.floor, (W, D)), ("ceiling", m.ceiling, (W, D)),
+                            ("wall_x0", m.walls, (D, Hc)), ("wall_x1", m.walls, (D, Hc)),
+                            ("wall_y0", m.walls, (W, Hc)), ("wall_y1", m.walls, (W, Hc))):
+        if getattr(mat, "texture", None) is not None:
+            shapes[name]["bsdf"] = diffuse(mi, scene.seed, name, mat, size)
+    return shapes
 
 
 def emitter_shapes(scene: Scene) -> dict:
@@ -158,6 +166,8 @@ def scene_dict(scene: Scene, camera, pose, *, spp: int | None = None,
                                sampler_dict(spp if sampler_exact(spp) else 1))}
     d.update(room_shapes(scene))
     d.update(emitter_shapes(scene))
+    from ..occluders import mitsuba_shapes
+    d.update(mitsuba_shapes(scene, _mi(scene)))      # furniture, people (grey, opaque)
     return d
 
 

@@ -1,0 +1,104 @@
+"""The fast detector (regions of interest from a block-max view, batched Jacobians, sampled
+background) against the reference one (:func:`benchmark.detect.detect_reference`): the same blobs
+and centroids, on frames of every kind the detector tests use, with the fast path forced on small
+frames too (it normally starts at 2 MP)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmark import detect as D
+from benchmark import sensor as S
+from benchmark.camera import Camera
+from benchmark.geometry import LedMap, led_map, phone_rotation, poses
+from benchmark.scene import SCENES_DIR, _read_yaml, rng, scene_from_dict
+
+from synthetic import disk_layer, projected_centres, scene_layers
+
+
+def same(a, b, tol=1e-6, flux_rtol=1e-6):
+    assert len(a) == len(b)
+    ia, ib = np.lexsort((a.u, a.led_id)), np.lexsort((b.u, b.led_id))
+    assert np.array_equal(a.led_id[ia], b.led_id[ib])
+    assert np.allclose(a.u[ia], b.u[ib], atol=tol) and np.allclose(a.v[ia], b.v[ib], atol=tol)
+    assert np.allclose(a.flux[ia], b.flux[ib], rtol=flux_rtol, atol=1e-6)
+    assert np.array_equal(a.saturated[ia], b.saturated[ib])
+
+
+@pytest.fixture
+def rois_everywhere(monkeypatch):
+    monkeypatch.setattr(D, "ROI_MIN_PIXELS", 0)
+
+
+def ci_scene(**sensor):
+    d = _read_yaml(SCENES_DIR / "ci-small.yaml")
+    d["leds"]["shape"]["radius_m"] = 0.08
+    d["camera"]["sensor"]["row_time_s"] = 5e-5
+    d["camera"]["sensor"].update(sensor)
+    return scene_from_dict(d)
+
+
+@pytest.mark.parametrize("mode", ["oracle", "decoded"])
+def test_fast_equals_reference_on_ci_frames(rois_everywhere, mode):
+    sc = ci_scene()
+    cam = Camera.from_spec(sc.camera)
+    sen = S.Sensor.from_spec(sc.camera)
+    for p in poses(sc)[:3]:
+        lay = scene_layers(sc, p, cam, ss=4)
+        exp = projected_centres(sc, p, cam)
+        for k in (3, 9):
+            rad = S.compose(lay, sc.leds.order[:k], sc, rng=rng(sc.seed, "fast", p.pose_id, k))
+            for img in (rad, S.decode(S.encode(sen.capture(rad, rng(sc.seed, "n", p.pose_id, k)),
+                                               sc.camera.sensor))):
+                kw = dict(black_level=0.0 if img.dtype.kind == "f" else sc.camera.sensor.black_level_dn,
+                          saturation_dn=None if img.dtype.kind == "f" else sen.saturation_dn,
+                          mode=mode, expected=exp if mode == "oracle" else None)
+                fast = D.detect(img, cam, led_map(sc), **kw)
+                ref = D.detect_reference(img, cam, led_map(sc), **kw)
+                assert len(ref) >= k - 1
+                same(fast, ref)
+
+
+def test_fast_equals_reference_saturated_and_blooming(rois_everywhere):
+    sc = ci_scene(exposure_s=4e-5)
+    cam = Camera.from_spec(sc.camera)
+    sen = S.Sensor.from_spec(sc.camera)
+    p = poses(sc)[1]
+    lay = scene_layers(sc, p, cam, ss=4)
+    rad = S.compose(lay, range(9), sc, rng=rng(3, "t0")) * 10.0
+    img = sen.capture(rad, rng(3, "noise"))
+    kw = dict(black_level=sc.camera.sensor.black_level_dn, mode="decoded")
+    fast, ref = D.detect(img, cam, led_map(sc), **kw), D.detect_reference(img, cam, led_map(sc), **kw)
+    assert fast.saturated.sum() > 0
+    same(fast, ref)
+
+
+def test_fast_equals_reference_on_a_big_frame_with_blobs_of_all_sizes():
+    """A 2400 x 1800 frame (the fast path on by default): blobs of 2 to 60 px radius near the
+    frame's edges and each other, faint stripes, noise; the same result as the reference."""
+    W, H, f = 2400, 1800, 1200.0
+    K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1]])
+    cam = Camera(K=K, dist=np.zeros(5), width=W, height=H, row_time_s=2e-5)
+    R, C, z = phone_rotation(0.0, 0.0, 0.0), np.zeros(3), 2.0
+    g = np.random.default_rng(5)
+    img = np.full((H, W), 20.0, np.float32)
+    centres, radii = [], []
+    for k, (u, v, r) in enumerate([(5, 5, 3), (2390, 900, 8), (1200, 1795, 6), (600, 400, 2),
+                                   (640, 400, 25), (1800, 1200, 60), (300, 1500, 12)]):
+        xn = np.array([(u - K[0, 2]) / f, (v - K[1, 2]) / f, 1.0]) * z
+        centres.append(xn)
+        radii.append(r * z / f)
+        img += disk_layer(cam, R, C, xn, r * z / f, 400.0, ss=4)
+    rows = 0.75 + 0.25 * np.sign(np.sin(np.arange(H) * 2 * np.pi / 40))
+    img = img * rows[:, None].astype(np.float32)
+    img = np.clip(img + g.normal(0, 2.0, img.shape), 0, 1023).astype(np.uint16)
+    leds = LedMap(ids=np.arange(len(centres)), positions=np.array(centres), radius_m=np.array(radii),
+                  frequency_hz=np.zeros(len(centres)))
+    exp = {i: tuple(uv) for i, uv in enumerate(cam.project(np.array(centres), R, C))}
+    fast = D.detect(img, cam, leds, expected=exp)
+    ref = D.detect_reference(img, cam, leds, expected=exp)
+    # the background and noise come from a sparser sample here (a threshold a hair apart: the
+    # flux, summed over the blob's dilated mask, may differ by a few pixels' worth)
+    same(fast, ref, tol=1e-3, flux_rtol=1e-3)
+    # the 2 px blob next to the 25 px one merges into it (stripe-piece merging), as it always did
+    assert set(range(len(centres))) - {3} <= set(fast.led_id.tolist())
