@@ -1,6 +1,5 @@
 """Scene families: random poses, hex and random LED layouts, rooms / cameras drawn from a seed,
 scenes/random-offices.yaml and `occbench render ... --frames N`."""
-import copy
 import json
 import math
 

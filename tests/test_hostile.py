@@ -4,7 +4,6 @@ Each bad scene file or dataset gets one line (naming the file and the key, colum
 code 2, and nothing written; a misbehaving solver plug-in is recorded as a failure with its reason
 and the run goes on.  The datasets here are tiny renders (ci-small at 1/4 scale, one pose).
 """
-import copy
 import hashlib
 import json
 import os

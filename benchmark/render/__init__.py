@@ -21,6 +21,11 @@ How the layers are rendered (each point measured or tested, see tests/test_rende
   bounce integrator subtracts the first-hit emission sample by sample), so the split is
   unbiased; the one approximation is the binned bounce (a blur of smooth light over f x f
   pixels).  ``method='full'`` renders each layer as plain path-traced frames at ``spp``.
+- split layers are stored sparsely (:class:`SparseLayer`: the binned bounce image plus the
+  direct-image windows, ~1/50 of a dense layer at full resolution); ``PoseLayers.leds`` is then a
+  :class:`LedLayers` mapping that makes a layer dense when it is read, and that
+  :func:`benchmark.sensor.compose` weights without making any layer dense (one upsampling per
+  frame instead of one per LED).
 
 Importing this package does not import Mitsuba; the first render does (via :func:`setup_variant`).
 """
