@@ -81,9 +81,9 @@ def mutation(draw):
 
 def _apply(d, m):
     op, path, value = m
-    parent = _get(d, path[:-1])
     key = path[-1]
     try:
+        parent = _get(d, path[:-1])
         if op == "set":
             parent[key] = value
         elif op == "delete":
