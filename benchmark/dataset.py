@@ -374,19 +374,26 @@ class _Repair:
 REPAIR = _Repair()
 
 
+def _load_manifest(mpath: Path, if_missing: str, if_unreadable: str) -> dict:
+    """The parsed manifest, or a one-line DatasetError saying what to do about it."""
+    try:
+        manifest = json.loads(mpath.read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{mpath}: missing ({if_missing})") from None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{mpath}: unreadable ({exc}); {if_unreadable}") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise DatasetError(f"{mpath}: format must be {FORMAT!r}")
+    return manifest
+
+
 def scene_of_dataset(root: str | Path) -> tuple[Scene, dict]:
     """The scene a dataset folder was rendered from, and its manifest's ``meta`` (to resume or
     repair it with ``occbench render DATASET --out DATASET``)."""
     root = Path(root)
     mpath = root / MANIFEST
-    try:
-        manifest = json.loads(mpath.read_text())
-    except FileNotFoundError:
-        raise DatasetError(f"{mpath}: missing; {root} is not a dataset (give a scene file)") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{mpath}: unreadable ({exc}); render it again from its scene file") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise DatasetError(f"{mpath}: format must be {FORMAT!r}")
+    manifest = _load_manifest(mpath, f"{root} is not a dataset (give a scene file)",
+                              "render it again from its scene file")
     try:
         scene = scene_from_dict(manifest.get("scene"), f"{mpath}: scene")
     except SceneError as exc:
@@ -403,14 +410,8 @@ def open_dataset(root: str | Path, *, verify: bool = True) -> Dataset:
         raise DatasetError(f"{root}: no such dataset folder")
     if mpath.is_symlink():
         raise DatasetError(f"{mpath}: is a symbolic link; a dataset's manifest must be its own file")
-    try:
-        manifest = json.loads(mpath.read_text())
-    except FileNotFoundError:
-        raise DatasetError(f"{mpath}: missing (is {root} a dataset? make one with `occbench render`)") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{mpath}: unreadable ({exc})") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise DatasetError(f"{mpath}: format must be {FORMAT!r}")
+    manifest = _load_manifest(mpath, f"is {root} a dataset? make one with `occbench render`",
+                              "render it again from its scene file")
     if manifest.get("status") != "complete":
         raise DatasetError(f"{mpath}: the dataset is incomplete; {REPAIR.format(root=root)}")
     files = manifest.get("files")

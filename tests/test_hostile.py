@@ -17,26 +17,9 @@ import pytest
 import yaml
 
 from benchmark.cli import main
+from scene_edits import base, edit
 
 TINY = ["--scale", "0.25", "--spp", "4", "--poses", "1"]
-
-
-def base():
-    with open("scenes/ci-small.yaml") as f:
-        return yaml.safe_load(f)
-
-
-def edit(path, value=None, delete=False):
-    d = base()
-    node = d
-    keys = path.split(".")
-    for k in keys[:-1]:
-        node = node[k]
-    if delete:
-        del node[keys[-1]]
-    else:
-        node[keys[-1]] = value
-    return d
 
 
 def one_line_error(capsys):

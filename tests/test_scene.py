@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from benchmark.cli import main
+from scene_edits import base, edit
 from benchmark.scene import SceneError, load_scene, rng, scene_from_dict
 
 PRESETS = ["paper-sim", "paper-exp", "ci-small"]
@@ -29,24 +30,6 @@ def test_paper_sim_is_table_ii():
     assert s.camera.principal_point_px == (1548, 2064)
     assert s.leds.led_counts == [3, 4, 5, 6, 7, 8, 9]
     assert s.poses.x_m.num * s.poses.y_m.num == 16
-
-
-def base():
-    with open("scenes/ci-small.yaml") as f:
-        return yaml.safe_load(f)
-
-
-def edit(path, value, delete=False):
-    d = base()
-    node = d
-    keys = path.split(".")
-    for k in keys[:-1]:
-        node = node[k]
-    if delete:
-        del node[keys[-1]]
-    else:
-        node[keys[-1]] = value
-    return d
 
 
 BAD = [
