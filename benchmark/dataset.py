@@ -305,15 +305,20 @@ TABLES: dict[str, dict[str, str]] = {
 MAX_INT = 2 ** 53          # integers in the CSVs: exact in a float, far beyond any real id
 
 
+def read_csv_text(path: Path, name: str, missing: str = "missing") -> pd.DataFrame:
+    """A CSV as strings (nothing guessed, nothing turned into NaN), or a one-line DatasetError."""
+    try:
+        return pd.read_csv(path, dtype=str, keep_default_na=False)
+    except FileNotFoundError:
+        raise DatasetError(f"{name}: {missing}") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{name}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+
+
 def read_table(path: Path, columns: dict[str, str], name: str | None = None) -> pd.DataFrame:
     """Read a CSV and check its columns and types, naming the file, column and row on error."""
     name = name or str(path)
-    try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False)
-    except FileNotFoundError:
-        raise DatasetError(f"{name}: missing") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{name}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+    df = read_csv_text(path, name)
     missing = [c for c in columns if c not in df.columns]
     if missing:
         raise DatasetError(f"{name}: missing column(s) {', '.join(missing)}")

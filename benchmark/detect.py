@@ -261,17 +261,8 @@ def segment(img: np.ndarray, threshold: float, aspect: float = 1.0,
 
 # ----------------------------------------------------------------------------- disk model fit
 def _coverage(p, xs, ys):
-    u0, v0, la, lb, phi = p
-    a, b = math.exp(la), math.exp(lb)
-    c, s = math.cos(phi), math.sin(phi)
-    dx, dy = xs - u0, ys - v0
-    xr = c * dx + s * dy
-    yr = -s * dx + c * dy
-    qa, qb = xr / a, yr / b
-    rho = np.sqrt(qa * qa + qb * qb) + 1e-12
-    grad = np.sqrt((xr / (a * a)) ** 2 + (yr / (b * b)) ** 2) / rho + 1e-12
-    d = (rho - 1.0) / grad
-    return np.clip(0.5 - d, 0.0, 1.0)
+    """Fraction of each pixel (xs, ys) inside the ellipse p = (u0, v0, log a, log b, phi)."""
+    return _coverage_rows(np.asarray(p, dtype=float)[None, :], np.asarray(xs), np.asarray(ys))[0]
 
 
 @dataclass

@@ -421,15 +421,10 @@ def read_estimates(path: str | Path, frame_ids: Sequence[int]) -> pd.DataFrame:
     An empty position (all of x_m, y_m, z_m blank) marks a frame the solver gave up on; the
     quaternion may be blank when the solver does not estimate rotation.
     """
-    from .dataset import DatasetError
+    from .dataset import DatasetError, read_csv_text
 
     path = Path(path)
-    try:
-        raw = pd.read_csv(path, dtype=str, keep_default_na=False)
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: no such file") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+    raw = read_csv_text(path, str(path), missing="no such file")
     if list(raw.columns) != ESTIMATE_COLUMNS:
         raise DatasetError(f"{path}: header must be {','.join(ESTIMATE_COLUMNS)} "
                            f"(got {','.join(map(str, raw.columns))})")

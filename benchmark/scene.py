@@ -115,7 +115,20 @@ class AmbientFixture(Strict):
     luminous_flux_lm: Flux = 1000.0
 
 
-Ambient = Annotated[Union[AmbientNone, AmbientFixture], Field(discriminator="type")]
+class AmbientWindow(Strict):
+    """An unmodulated window (a distractor: a large bright rectangle, no id): a Lambertian
+    rectangle of ``radiance_w_m2_sr`` set into ``wall`` (``x0``: the wall at x = 0, ``x1`` at
+    x = W, ``y0``/``y1`` likewise), facing into the room; ``center_m`` = (along the wall, height
+    above the floor), ``size_m`` = (width, height)."""
+
+    type: Literal["window"]
+    wall: Literal["x0", "x1", "y0", "y1"]
+    center_m: tuple[Float, Float]
+    size_m: tuple[PosFloat, PosFloat]
+    radiance_w_m2_sr: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = 10.0
+
+
+Ambient = Annotated[Union[AmbientNone, AmbientFixture, AmbientWindow], Field(discriminator="type")]
 
 
 class Table(Strict):
@@ -650,6 +663,15 @@ class Scene(Strict):
                 if d.min() < L.shape.radius_m + amb.radius_m:
                     raise ValueError(f"room.ambient: the fixture overlaps LED {int(d.argmin())} on "
                                      "the ceiling")
+        elif isinstance(amb, AmbientWindow):
+            length = W if amb.wall in ("y0", "y1") else D
+            (a, z), (w, h) = amb.center_m, amb.size_m
+            if not (a - w / 2 >= 0 and a + w / 2 <= length):
+                raise ValueError(f"room.ambient.center_m: the window ({w:g} m wide at {a:g} m) is "
+                                 f"not inside wall {amb.wall} (0..{length:g} m along it)")
+            if not (z - h / 2 >= 0 and z + h / 2 <= H):
+                raise ValueError(f"room.ambient.center_m: the window ({h:g} m tall at {z:g} m) is "
+                                 f"not inside wall {amb.wall} (0..{H:g} m high)")
         return self
 
     # Convenience views ---------------------------------------------------------------------
@@ -662,7 +684,7 @@ class Scene(Strict):
 
 
 # --------------------------------------------------------------------------------------- loading
-_TAGS = {"grid", "hex", "list", "none", "fixture", "disk", "frequency", "ook", "random",
+_TAGS = {"grid", "hex", "list", "none", "fixture", "window", "disk", "frequency", "ook", "random",
          "table", "shelf", "person",
          "function-after", "function-before", "tuple", "list[...]"}
 # a union member that is not the input's kind at all (a list given, a mapping expected, ...)

@@ -6,7 +6,7 @@ linear"), so a pose is rendered once into layers and every frame is a weighted s
 How the layers are rendered (each point measured or tested, see tests/test_render.py):
 
 - the room is grey and the LEDs white, so one RGB render carries three emitters at once, one per
-  channel: 9 LEDs cost 3 renders per pose (10 emitters with an ambient fixture, 4);
+  channel: 9 LEDs cost 3 renders per pose (10 emitters with an ambient fixture or window, 4);
 - every render uses the same Mitsuba scene (built once per process for a scene and camera); the
   emitters a render carries and the camera pose are set through :func:`mitsuba.traverse`, so the
   compiled kernels are reused; emitters not carried have sampling weight 0;
@@ -368,6 +368,9 @@ def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
     em = {e.key: e for e in emitters(r.scene)}
     boxes, whole = [], []
     for c, k in enumerate(keys):
+        if em[k].shape != "disk":   # an extended emitter (a window): direct over the whole frame
+            whole.append(c)
+            continue
         box = windows.disk_window(cam, r.pose, em[k].center, em[k].radius)
         if box == "frame":
             whole.append(c)

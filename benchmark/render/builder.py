@@ -3,7 +3,9 @@
 The room is a closed box of six inward-facing rectangles (floor, four walls, ceiling), grey
 diffuse with the reflectances of ``room.materials``.  Each LED is a downward-facing disk at
 ``leds.height_m`` with the ceiling's diffuse BSDF and an area emitter; the optional ambient
-fixture (``room.ambient.type == 'fixture'``) is another such disk.  Every disk is present in every
+fixture (``room.ambient.type == 'fixture'``) is another such disk; an ambient window
+(``'window'``) is an emitting rectangle :data:`WINDOW_GAP_M` in front of its wall, facing into the
+room, with the walls' diffuse BSDF (dark, it is a piece of wall).  Every disk is present in every
 render (a dark LED is physically a piece of ceiling; with the ceiling's BSDF it is exactly that),
 so all renders of a scene share one geometry and one compiled kernel, and the layers add up.
 
@@ -22,18 +24,38 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..scene import AmbientFixture, Scene, SceneError, led_radiance
+from ..scene import AmbientFixture, AmbientWindow, Scene, SceneError, led_radiance
 
 CEILING_GAP_M = 1e-4
+WINDOW_GAP_M = 1e-4          # a window stands this far in front of its wall (no z-fighting)
 AMBIENT_KEY = "ambient"
 
 
 @dataclass(frozen=True)
 class Emitter:
     key: str                 # Mitsuba shape id: 'led_003' or 'ambient'
-    center: np.ndarray       # (3,) disk centre, world
-    radius: float
+    center: np.ndarray       # (3,) disk (or rectangle) centre, world
+    radius: float            # a disk's radius; a rectangle's circumradius
     radiance: float          # W m^-2 sr^-1 when on
+    shape: str = "disk"      # 'disk' (facing down) or 'rectangle' (a window)
+    normal: tuple = (0.0, 0.0, -1.0)
+    u: tuple = (1.0, 0.0, 0.0)   # a rectangle's first axis (world)
+    half: tuple = (0.0, 0.0)     # a rectangle's half sizes along u and normal x u
+
+
+# wall -> (inward normal, the axis along the wall); the rectangle's second axis is n x u = +z
+_WALLS = {"x0": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)), "x1": ((-1.0, 0.0, 0.0), (0.0, -1.0, 0.0)),
+          "y0": ((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0)), "y1": ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0))}
+
+
+def window_emitter(scene: Scene, amb: AmbientWindow) -> Emitter:
+    W, D, _ = scene.room.size_m
+    n, u = _WALLS[amb.wall]
+    (a, z), (w, h) = amb.center_m, amb.size_m
+    g = WINDOW_GAP_M
+    c = {"x0": (g, a, z), "x1": (W - g, a, z), "y0": (a, g, z), "y1": (a, D - g, z)}[amb.wall]
+    return Emitter(AMBIENT_KEY, np.array(c, dtype=float), float(np.hypot(w, h) / 2),
+                   float(amb.radiance_w_m2_sr), "rectangle", n, u, (w / 2, h / 2))
 
 
 def led_key(i: int) -> str:
@@ -57,6 +79,8 @@ def emitters(scene: Scene) -> list[Emitter]:
                 raise SceneError(f"room.ambient: the fixture overlaps LED {e.key[4:].lstrip('0') or 0}"
                                  " on the ceiling")
         out.append(fix)
+    elif isinstance(amb, AmbientWindow):
+        out.append(window_emitter(scene, amb))
     return out
 
 
@@ -120,6 +144,15 @@ def emitter_shapes(scene: Scene) -> dict:
     rho = scene.room.materials.ceiling.reflectance
     out = {}
     for e in emitters(scene):
+        if e.shape == "rectangle":
+            out[e.key] = {
+                "type": "rectangle",
+                "to_world": mi.ScalarTransform4f(_frame(e.center, e.normal, e.u, *e.half)),
+                "bsdf": _diffuse(scene.room.materials.walls.reflectance),
+                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [0.0, 0.0, 0.0]},
+                            "sampling_weight": 1.0},
+            }
+            continue
         out[e.key] = {
             "type": "disk",
             "to_world": mi.ScalarTransform4f(_frame(e.center, [0, 0, -1], [1, 0, 0], e.radius,
