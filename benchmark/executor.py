@@ -113,6 +113,24 @@ def run_tasks(fn: Callable[..., dict], tasks: Sequence[tuple[Any, tuple]], on_do
         bar.close()
 
 
+def check_scheduler(address: str, timeout_s: float = 5.0) -> None:
+    """Fail fast, before anything is written, when a Dask scheduler's address is unreachable."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = parts.hostname, parts.port or 8786
+    except ValueError:
+        raise ValueError(f"--scheduler {address}: not an address like tcp://host:8786") from None
+    if not host:
+        raise ValueError(f"--scheduler {address}: not an address like tcp://host:8786")
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ValueError(f"--scheduler {address}: cannot reach the Dask scheduler ({exc.strerror or exc})") from None
+
+
 def _run_dask(fn, tasks, on_done, workers, scheduler, bar, frames_per_task, retries) -> None:
     try:
         from distributed import Client, LocalCluster, as_completed

@@ -210,6 +210,9 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
         poses_txt = ", ".join(f"pose {p} ({n} of {k} LEDs)" for p, k, n in sparse[:12])
         log.warning("%d frame(s) capture fewer than 3 LEDs: %s%s", len(sparse), poses_txt,
                     " …" if len(sparse) > 12 else "")
+    if executor == "dask" and scheduler:
+        from .executor import check_scheduler
+        check_scheduler(scheduler)        # before the writer makes the dataset folder
     writer = DatasetWriter(out, scene, resume=resume)
     by_pose: dict[int, list[FramePlan]] = {}
     for fr in frames:

@@ -470,3 +470,13 @@ def test_missing_plugin_file_is_a_user_error(tiny, tmp_path, capsys):
     assert "no such file" in one_line_error(capsys)
     assert main(["--quiet", "evaluate", str(tiny), "--out", str(out), "--solver", "no_such_builtin"]) == 2
     assert "unknown solver" in one_line_error(capsys)
+
+
+def test_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "ds"
+    code = main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(out), "--executor", "dask",
+                 "--scheduler", "tcp://127.0.0.1:1"])
+    assert code == 2
+    err = one_line_error(capsys)
+    assert "--scheduler" in err and "cannot reach" in err
+    assert not out.exists()
