@@ -134,3 +134,27 @@ def test_score_rejects_malformed_csv_naming_the_row(ci_small_run, tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expect in err[0], err
     assert not out.exists()
+
+
+def test_a_scene_with_a_window_renders_reads_back_and_scores(tmp_path):
+    """An ambient window (a large unmodulated emitter in a wall) end to end at tiny scale."""
+    from pathlib import Path
+    text = (Path(__file__).resolve().parent.parent / "scenes" / "ci-small.yaml").read_text()
+    win = ("ambient: {type: window, wall: x0, center_m: [1.0, 1.2], size_m: [1.0, 0.8], "
+           "radiance_w_m2_sr: 12}")   # half the LEDs' radiance (23.7)
+    assert "ambient: {type: none}" in text
+    p = tmp_path / "ci-window.yaml"
+    p.write_text(text.replace("ambient: {type: none}", win))
+    out = tmp_path / "report"
+    assert main(["--quiet", "run", str(p), "--out", str(out), "--dataset", str(tmp_path / "ds"),
+                 "--scale", "0.25", "--poses", "2"]) == 0
+    ds = open_dataset(tmp_path / "ds")
+    assert ds.scene.room.ambient.type == "window"
+    m = pd.read_csv(out / "metrics.csv")
+    assert set(REQUIRED) <= set(m.columns) and len(m) > 0
+    best = m[(m.solver == "pnp_sqpnp") & (m.led_count == 9)].iloc[0]
+    assert best.fail_rate == 0 and best.rmse_3d_m < 0.1
+    det = pd.read_csv(out / "detections.csv")
+    # the window is seen in every frame, as a big blob with no id (oracle mode)
+    big = det[det.area_px > 500]
+    assert len(big) and (big.led_id == -1).all() and set(big.frame_id) == set(det.frame_id)

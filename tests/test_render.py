@@ -401,3 +401,114 @@ def test_full_method_centroids_at_full_resolution(ci):
                                                               lm.radius_m[i]), 0.02 * L) - uv[i])
            for i in np.nonzero(visible(cam, pose, lm))[0]]
     assert np.median(err) < 0.05, err
+
+
+# ------------------------------------------------------------------- an ambient window
+def with_window(scene, radiance=50.0, wall="x0"):
+    d = scene.to_dict()
+    d["room"]["ambient"] = {"type": "window", "wall": wall, "center_m": [1.0, 1.2],
+                            "size_m": [1.0, 0.8], "radiance_w_m2_sr": radiance}
+    return scene_from_dict(d)
+
+
+def window_coverage(cam, pose, e, n=8):
+    """Fraction of each pixel whose ray hits the window rectangle ``e`` (a builder.Emitter)."""
+    o = (np.arange(n) + 0.5) / n - 0.5
+    u = (np.arange(cam.width)[:, None] + o).ravel()
+    v = (np.arange(cam.height)[:, None] + o).ravel()
+    U, V = np.meshgrid(u, v)
+    xn = cam.undistort_normalized(np.stack([U.ravel(), V.ravel()], -1))
+    d = np.column_stack([xn, np.ones(len(xn))]) @ pose.R_wc.T
+    nrm, ax = np.asarray(e.normal), np.asarray(e.u)
+    t = ((e.center - pose.C) @ nrm) / (d @ nrm)
+    X = pose.C + t[:, None] * d - e.center
+    hit = ((t > 0) & (np.abs(X @ ax) <= e.half[0]) & (np.abs(X @ np.cross(nrm, ax)) <= e.half[1]))
+    return hit.reshape(cam.height, n, cam.width, n).mean(axis=(1, 3))
+
+
+@pytest.mark.parametrize("method", ["split", "full"])
+def test_window_reads_its_radiance_and_layers_add_up(ci, method):
+    scene = with_window(ci)
+    assert R.channel_groups(scene)[-1] == ["ambient"]
+    cam = Camera.from_spec(scene.camera, 0.25)
+    pose = poses(scene)[0]
+    layers = R.render_pose(scene, cam, pose, spp=64, method=method)
+    assert sorted(layers.leds) == list(range(9))
+    L = scene.room.ambient.radiance_w_m2_sr
+    em = [e for e in builder.emitters(scene) if e.key == builder.AMBIENT_KEY][0]
+    assert em.shape == "rectangle"
+    import scipy.ndimage as ndi
+    inner = ndi.binary_erosion(window_coverage(cam, pose, em) == 1.0)
+    assert inner.sum() > 200                                  # a large part of the frame
+    a = layers.ambient[inner]
+    # its own radiance, plus what its (wall-grey) face reflects of the room it lights: a few %
+    assert L * (1 - 1e-5) < a.min() and a.max() < 1.1 * L, (a.min() / L, a.max() / L)
+    outside = window_coverage(cam, pose, em) == 0.0
+    assert layers.ambient[outside].max() < 0.2 * L            # elsewhere only bounce light
+    # linearity with the window on: ambient + LED layers == the all-on render
+    total = layers.compose()
+    ref = R.render_naive(scene, cam, pose, spp=64)
+    diff = total.astype(float) - ref
+    z = block_z(diff)
+    assert np.abs(z).max() < 6, np.abs(z).max()
+    assert abs(diff.mean()) < 5 * diff.std() / np.sqrt(diff.size)
+    assert abs(diff.mean()) < 0.01 * ref.mean()
+
+
+def test_window_does_not_change_the_led_layers(ci):
+    """The LED layers are rendered as before (direct images in the same film windows, bounce
+    over the frame); the window only adds a piece of wall-grey geometry in front of its wall, so
+    they agree to the Monte Carlo noise (the sample sequences change, the light does not)."""
+    cam = Camera.from_spec(ci.camera, 0.125)
+    pose = poses(ci)[0]
+    plain = R.render_pose(ci, cam, pose, spp=16)
+    win = R.render_pose(with_window(ci), cam, pose, spp=16)
+    for i in range(9):
+        a, b = plain.leds._layers[i], win.leds._layers[i]
+        assert [t[:2] for t in a.tiles] == [t[:2] for t in b.tiles]
+        for (_, _, ta), (_, _, tb) in zip(a.tiles, b.tiles):
+            assert np.allclose(ta, tb, rtol=1e-3, atol=1e-3 * max(ta.max(), 1e-9))
+        assert b.bounce.mean() == pytest.approx(a.bounce.mean(), rel=0.03)
+
+
+def test_window_must_lie_inside_its_wall(ci):
+    from benchmark.scene import SceneError
+    d = ci.to_dict()
+    for amb, msg in [({"type": "window", "wall": "y1", "center_m": [1.8, 1.2], "size_m": [1.0, 0.8]},
+                      "room.ambient.center_m"),
+                     ({"type": "window", "wall": "x0", "center_m": [1.0, 2.0], "size_m": [1.0, 0.8]},
+                      "room.ambient.center_m"),
+                     ({"type": "window", "wall": "x0", "center_m": [1.0, 1.0], "size_m": [0.0, 0.8]},
+                      "room.ambient.size_m"),
+                     ({"type": "window", "wall": "z0", "center_m": [1.0, 1.0], "size_m": [1.0, 0.8]},
+                      "room.ambient.wall"),
+                     ({"type": "window", "wall": "x0", "center_m": [1.0, 1.0], "size_m": [1.0, 0.8],
+                       "radiance_w_m2_sr": -1}, "room.ambient.radiance_w_m2_sr")]:
+        d["room"]["ambient"] = amb
+        with pytest.raises(SceneError) as e:
+            scene_from_dict(d)
+        assert msg in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_window_is_not_an_led_to_the_detector(ci):
+    """A bright window (half an LED's radiance) in oracle mode: every id goes to an LED at its
+    projected centre; the window, if it is a blob at all, has id -1."""
+    from benchmark import detect as D
+    sys.path.insert(0, os.path.dirname(__file__))
+    from synthetic import projected_centres
+    L = led_radiance(ci.leds.luminous_flux_lm, ci.leds.shape.radius_m)
+    scene = with_window(ci, radiance=0.5 * L)
+    cam = Camera.from_spec(scene.camera, 0.5)
+    em = [e for e in builder.emitters(scene) if e.key == builder.AMBIENT_KEY][0]
+    seen = 0
+    for pose in poses(scene):
+        cov = window_coverage(cam, pose, em, n=2)
+        seen += cov.sum() > 100
+        img = R.render_pose(scene, cam, pose, spp=16).compose()
+        exp = projected_centres(scene, pose, cam)
+        det = D.detect(img, cam, led_map(scene), mode="oracle", expected=exp)
+        for i, u, v in zip(det.led_id, det.u, det.v):
+            if i >= 0:
+                assert np.hypot(u - exp[i][0], v - exp[i][1]) < 1.0, (i, u, v, exp[i])
+                assert cov[int(round(v)), int(round(u))] == 0.0
+    assert seen >= 1
