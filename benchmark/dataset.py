@@ -17,7 +17,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -487,7 +487,7 @@ def _check_consistency(root: Path, scene: Scene, camera: Camera, camera_json: di
     known = set(int(i) for i in leds_df["led_id"])
     for i, (fid, k, active) in enumerate(zip(frames["frame_id"], frames["led_count"], frames["active_leds"])):
         try:
-            ids = [int(x) for x in str(active).split()]
+            ids = parse_ids(active)
         except ValueError:
             raise DatasetError(f"{fpath}: row {i + 2}, column active_leds: {active!r} is not a list of "
                                "LED ids") from None
@@ -565,9 +565,5 @@ def leds_from_table(df: pd.DataFrame, scene: Scene | None = None) -> LedMap:
 
 
 def parse_ids(s: str) -> list[int]:
+    """``frames.csv``'s ``active_leds`` ("0 2 6") as ids."""
     return [int(x) for x in str(s).split()]
-
-
-def iter_frames(ds: Dataset) -> Iterable[dict]:
-    for row in ds.frames.itertuples(index=False):
-        yield row._asdict()

@@ -2,11 +2,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .camera import Camera, world_to_camera
 from .scene import GridPoses, Range, Scene, rng
+
+if TYPE_CHECKING:          # records imports geometry; the annotation only needs the name
+    from .records import ImuPrior
 
 
 @dataclass(frozen=True, eq=False)

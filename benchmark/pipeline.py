@@ -13,14 +13,14 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
 from . import geometry
 from .camera import Camera
-from .dataset import (Dataset, DatasetWriter, atomic_write, leds_to_table, open_dataset, parse_ids)
+from .dataset import Dataset, DatasetWriter, atomic_write, leds_to_table, open_dataset
 from .geometry import Pose, led_map, visible
 from .occluders import occluded
 from .records import Detections, ImuPrior, Observation

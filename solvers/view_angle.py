@@ -267,8 +267,7 @@ class VaLm(_VaBase):
             cands, k, rinfo = self._three(obs, prep, box)
             if k is None:
                 return cm.fail("no P3P root lies below the LEDs with every LED in front", prep, **rinfo)
-            C, nfev_c = cands[k][0], 0
-            C, f, nfev = lm_polish(C, X, meas, self.max_nfev)
+            C, f, nfev = lm_polish(cands[k][0], X, meas, self.max_nfev)
             return self._finish(obs, prep, C, box, {"iterations": nfev, "cost": f, "starts": len(cands)}, rinfo)
         tri = best_triple(b)
         starts = [C for C, _ in cm.three_led_roots(b[list(tri)], X[list(tri)])
