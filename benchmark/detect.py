@@ -5,7 +5,7 @@ Pipeline (:func:`detect`):
 1. **Background and threshold.**  The image (grey; colour is converted with Rec. 601 weights) minus
    its black level; the background level and noise σ from the median and the MAD.  A pixel is "lit"
    above ``T = background + max(6 σ, 8 % of (peak − background))``; a blob must also reach
-   ``background + 2 (T − background)`` somewhere (noise that just crosses T does not).
+   ``background + 1.5 (T − background)`` somewhere (noise that just crosses T does not).
 2. **Connected components** (OpenCV, 8-connected) and **stripe merging**: a rolling shutter cuts a
    modulated LED into bands, so pieces whose extents overlap across the stripes and whose gap along
    them is shorter than the disk itself (and than the longest dark stripe the LED map's lowest
@@ -54,6 +54,7 @@ from .records import Detections
 
 K_SIGMA = 6.0
 REL_THRESHOLD = 0.08
+PEAK_FACTOR = 1.5            # a blob's peak must rise this many times the threshold above background
 MIN_AREA = 3
 MAX_COMPONENTS = 4000
 FIT_MAX_PIXELS = 6000        # larger blobs are fitted on a band around the edge only
@@ -640,7 +641,7 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
     freqs = np.asarray(leds.frequency_hz, dtype=float) if leds is not None and len(leds) else np.zeros(0)
     fpos = freqs[freqs > 0]
     max_gap = (1.0 / (fpos.min() * row_time)) if (fpos.size and row_time > 0) else None
-    peak_min = bg + 2.0 * (thr - bg)
+    peak_min = bg + PEAK_FACTOR * (thr - bg)
     rois = _candidate_rois(src, thr + off, peak_min + off, aspect) if use_rois else None
     if rois is None:
         if img is None:
@@ -686,8 +687,14 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
         rec.append(dict(x0=x0, y0=y0, I=I, m=m, dil=dil, sat=satm, region=region, pieces=bl.pieces,
                         area=int(bl.mask.sum()), an=an))
     decided = [a for a in axes if a is not None]
-    # every blob of one photo has its stripes across the same axis (rows by default)
-    consensus = 0 if decided.count(0) >= decided.count(1) else 1
+    # every blob of one photo has its stripes across the same axis: the decided blobs' majority;
+    # failing that (over-exposed bulbs whose stripes are narrow dips in a clipped disk), the sign
+    # of the blobs' summed anisotropy; rows by default
+    if decided:
+        consensus = 0 if decided.count(0) >= decided.count(1) else 1
+    else:
+        lean = float(np.sum([r_["an"] for r_ in rec]))
+        consensus = 1 if lean < -0.2 * len(rec) else 0
 
     out = dict(u=[], v=[], area=[], flux=[], sat=[], prof=[], chord=[], striped=[], radius=[])
     for r_, ax in zip(rec, axes):
@@ -883,6 +890,34 @@ def detections_frame(det: Detections):
     return pd.DataFrame(d)
 
 
+def camera_for_image(cam: Camera, w: int, h: int, what: str) -> Camera:
+    """The camera as it took a ``w`` × ``h`` image: itself; transposed (a portrait photo from a
+    landscape calibration: its stripes run the other way, which detection finds by itself); or
+    scaled (a downsized photo: each of its lines spans several sensor lines, so their time
+    grows with it).  Anything else is refused with ``what``."""
+    import sys
+
+    if (w, h) == (cam.width, cam.height):
+        return cam
+    if (w, h) == (cam.height, cam.width):
+        print(f"note: {what}: taking it as the same camera turned by 90 degrees", file=sys.stderr)
+        K = np.array([[cam.fy, 0, cam.K[1, 2]], [0, cam.fx, cam.K[0, 2]], [0, 0, 1]])
+        k1, k2, p1, p2, k3 = cam.dist
+        return Camera(K=K, dist=np.array([k1, k2, p2, p1, k3]), width=w, height=h,
+                      row_time_s=cam.row_time_s, name=cam.name)
+    for W0, H0 in ((cam.width, cam.height), (cam.height, cam.width)):
+        s = w / W0
+        if abs(h / H0 - s) <= 0.01 * s:
+            print(f"note: {what}: taking it as the camera's image scaled by {s:.4g}", file=sys.stderr)
+            c = cam if (W0, H0) == (cam.width, cam.height) else camera_for_image(cam, W0, H0, what)
+            K = c.K.copy()
+            K[:2, :2] *= s
+            K[:2, 2] = (K[:2, 2] + 0.5) * s - 0.5        # pixel centres at integers, both sizes
+            return Camera(K=K, dist=c.dist.copy(), width=w, height=h, row_time_s=c.row_time_s / s,
+                          name=c.name)
+    raise ValueError(f"{what} (not the same camera, turned or scaled; give its own camera.json)")
+
+
 def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decoded", *,
                 black_level: float = 0.0, saturation_dn: float | None = None):
     """``occbench detect``: an image file + camera.json + leds.csv → one row per LED found.
@@ -896,11 +931,8 @@ def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decode
     leds = read_leds_csv(leds_csv_path)
     img = decode(image_path)
     h, w = img.shape[:2]
-    if (w, h) != (cam.width, cam.height):
-        if (h, w) == (cam.width, cam.height):
-            raise ValueError(f"{image_path}: image is {w}x{h} but {camera_json_path} says "
-                             f"{cam.width}x{cam.height} (rotated? calibrate the camera in this orientation)")
-        raise ValueError(f"{image_path}: image is {w}x{h} but {camera_json_path} says {cam.width}x{cam.height}")
+    cam = camera_for_image(cam, w, h, f"{image_path}: image is {w}x{h} but {camera_json_path} says "
+                                      f"{cam.width}x{cam.height}")
     if mode == "oracle":
         raise ValueError("oracle ids need ground truth; files on disk are detected in 'decoded' mode")
     det = detect(img, cam, leds, black_level=black_level, saturation_dn=saturation_dn, mode=mode)

@@ -171,26 +171,36 @@ class FrequencyDecode:
     explained: float        # fraction of the profile's variance the best model explains
 
 
-def _fourier_design(t: np.ndarray, f: float, harmonics: int) -> np.ndarray:
-    cols = [np.ones_like(t)]
+POLY_DEGREE = 2   # the slowly varying lit level across a blob (bright core, dim rim): a baseline
+
+
+def _design(t: np.ndarray, x: np.ndarray, freqs: np.ndarray, harmonics: int) -> np.ndarray:
+    """(F, n, m) design matrices: a degree-``POLY_DEGREE`` Legendre baseline in ``x`` (the line
+    position scaled to [−1, 1]) and ``harmonics`` cosine/sine pairs of each frequency at times t."""
+    ph = 2 * np.pi * np.asarray(freqs, dtype=float)[:, None] * t[None, :]      # (F, n)
+    base = np.polynomial.legendre.legvander(x, POLY_DEGREE)                   # (n, d + 1)
+    cols = [np.broadcast_to(base[None, :, k], ph.shape) for k in range(base.shape[1])]
     for h in range(1, harmonics + 1):
-        ph = 2 * np.pi * h * f * t
-        cols += [np.cos(ph), np.sin(ph)]
-    return np.stack(cols, axis=1)
+        cols += [np.cos(h * ph), np.sin(h * ph)]
+    return np.stack(cols, axis=2)
 
 
-def _fit(t, y, w, f, harmonics):
-    A = _fourier_design(t, f, harmonics)
+N_BASE = POLY_DEGREE + 1
+
+
+def _fit(t, x, y, w, f, harmonics):
+    """Weighted least squares of the model at one frequency: (RSS, amplitude of each harmonic)."""
+    A = _design(t, x, np.array([f]), harmonics)[0]
     sw = np.sqrt(w)
     coef, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
     res = y - A @ coef
     rss = float(np.sum(w * res * res))
-    amps = np.hypot(coef[1::2], coef[2::2])
+    amps = np.hypot(coef[N_BASE::2], coef[N_BASE + 1::2])
     return rss, amps
 
 
-def _grid_rss(t, y, w, grid, harmonics_for) -> np.ndarray:
-    """``_fit(t, y, w, f, harmonics_for(f))[0]`` for every f of ``grid``, the frequencies with
+def _grid_rss(t, x, y, w, grid, harmonics_for) -> np.ndarray:
+    """``_fit(t, x, y, w, f, harmonics_for(f))[0]`` for every f of ``grid``, the frequencies with
     the same number of harmonics solved together (normal equations, batched; one at a time where
     a system is singular)."""
     out = np.empty(len(grid))
@@ -198,11 +208,7 @@ def _grid_rss(t, y, w, grid, harmonics_for) -> np.ndarray:
     sw = np.sqrt(w)
     for h in np.unique(hs):
         sel = np.nonzero(hs == h)[0]
-        ph = 2 * np.pi * grid[sel, None] * t[None, :]                       # (F, n)
-        cols = [np.ones_like(ph)]
-        for k in range(1, int(h) + 1):
-            cols += [np.cos(k * ph), np.sin(k * ph)]
-        A = np.stack(cols, axis=2)                                         # (F, n, m)
+        A = _design(t, x, grid[sel], int(h))                               # (F, n, m)
         Aw = A * sw[None, :, None]
         N = np.einsum("fni,fnj->fij", Aw, Aw)
         b = np.einsum("fni,n->fi", Aw, y * sw)
@@ -213,7 +219,7 @@ def _grid_rss(t, y, w, grid, harmonics_for) -> np.ndarray:
             res = y[None, :] - np.einsum("fnj,fj->fn", A, coef)
             out[sel] = np.sum(w[None, :] * res * res, axis=1)
         except np.linalg.LinAlgError:
-            out[sel] = [_fit(t, y, w, f, int(h))[0] for f in grid[sel]]
+            out[sel] = [_fit(t, x, y, w, f, int(h))[0] for f in grid[sel]]
     return out
 
 
@@ -237,26 +243,34 @@ def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_
     if len(y) < 5 or not len(cands) or line_time_s <= 0:
         return bad
     t = s * line_time_s
+    x = 2.0 * (s - s[0]) / max(s[-1] - s[0], 1.0) - 1.0
     ybar = np.sum(w * y) / np.sum(w)
-    rss0 = float(np.sum(w * (y - ybar) ** 2))
+    n = len(y)
+    if n < N_BASE + 4:
+        return bad
+    # the reference: the baseline alone (how a blob's lit level drifts from rim to core is not
+    # the modulation's doing)
+    B = np.polynomial.legendre.legvander(x, POLY_DEGREE)
+    sw = np.sqrt(w)
+    cb, *_ = np.linalg.lstsq(B * sw[:, None], y * sw, rcond=None)
+    rss0 = float(np.sum(w * (y - B @ cb) ** 2))
     if rss0 <= 1e-12 * max(1.0, float(np.sum(w * y * y))):
         return bad
-    n = len(y)
     span = (s[-1] - s[0] + 1) * line_time_s
 
     def harmonics_for(f):
         # below the line-sampling Nyquist limit, and few enough for the data
         h_nyq = int(np.floor(0.5 / (f * line_time_s) - 1e-9))
-        return max(1, min(3, h_nyq, int(n / 3 - 1) // 2))
+        return max(1, min(3, h_nyq, int(n / 3 - N_BASE) // 2))
 
     def score(f):
         """(RSS, BIC, valid) of the Fourier model at f."""
         h = harmonics_for(f)
         if 0.5 / (f * line_time_s) < 1.0:      # fundamental above Nyquist: aliased, not decodable
             return rss0, np.inf, False
-        rss, amps = _fit(t, y, w, f, h)
+        rss, amps = _fit(t, x, y, w, f, h)
         dominant = amps[0] >= 0.5 * amps.max() - 1e-15
-        bic = n * np.log(rss / n + 1e-12 * rss0 / n + 1e-300) + (2 * h + 1) * np.log(n)
+        bic = n * np.log(rss / n + 1e-12 * rss0 / n + 1e-300) + (2 * h + N_BASE) * np.log(n)
         return rss, bic, bool(dominant)
 
     scores, bics = [], []
@@ -277,7 +291,7 @@ def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_
     spacing = np.min(np.diff(np.unique(cands))) if len(np.unique(cands)) > 1 else 0.25 * fb
     grid = fb + np.linspace(-0.5, 0.5, 41) * spacing
     grid = grid[grid > 0]
-    gs = _grid_rss(t, y, w, grid, harmonics_for)
+    gs = _grid_rss(t, x, y, w, grid, harmonics_for)
     j = int(np.argmin(gs))
     if 0 < j < len(grid) - 1:
         d = gs[j - 1] - 2 * gs[j] + gs[j + 1]
@@ -290,9 +304,9 @@ def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_
     margin = float(np.clip((r2 - r1) / max(r2, 1e-300), 0.0, 1.0))
     periods = span * fb
     conf = float(np.clip(explained, 0, 1) * np.clip(margin / 0.3, 0, 1) * np.clip(periods / 1.0, 0, 1))
-    _, amps = _fit(t, y, w, fb, harmonics_for(fb))
+    _, amps = _fit(t, x, y, w, fb, harmonics_for(fb))
     depth = amps[0] / max(abs(ybar), 1e-300)
-    n_par = 2 * harmonics_for(fb) + 1
+    n_par = 2 * harmonics_for(fb)          # beyond the baseline, which rss0 has too
     if explained < max(min_explained, 3.0 * n_par / n) or depth < min_depth:
         return FrequencyDecode(-1, f_est if depth >= min_depth else float("nan"), 0.0, float(explained))
     return FrequencyDecode(best, f_est, conf, float(explained))

@@ -144,9 +144,7 @@ def test_decoding_real_phone_conditions():
                 j = int(np.argmin(d))
                 ok += d[j] < 1.0 and det.led_id[j] == i
     assert saturated >= total // 2
-    # Known weakness (issue 3 stays open on it): under this 10x over-exposure one LED of pose 1
-    # is clipped so hard that its frequency fit reads ~3.5 % low and is rejected (3 of 108).
-    assert ok / total >= 0.97, (ok, total)
+    assert ok / total >= 0.99, (ok, total)
 
 
 def one_led_camera(width=400, height=300, f_px=300.0):

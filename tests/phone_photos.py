@@ -1,0 +1,117 @@
+"""Photographs of frequency-modulated LEDs as a real phone takes them, made without occbench's
+renderer or sensor: the decoder's test against what it has never seen.
+
+The model follows what rolling-shutter photographs of Luxapose-style bulbs show (MobiCom 2014's
+test rig: five LEDs at 2, 2.5, 3, 3.5 and 4 kHz; a Lumia 1020 reads a line every 21 µs):
+
+* bulbs are not flat disks: a bright core fading towards the rim, a glow around them (lens flare
+  and the diffuser), and a driver that never quite switches off (a floor of a few per cent) and
+  switches with a finite rise time;
+* line ``r`` sees the waveform's mean over its exposure ``[t0 + r·row_time, … + exposure]``; the
+  glow around a bulb is the same light, so it is striped too;
+* over-exposure: the bright stripes clip at 255, and blooming smears them along the readout;
+* the phone's ISP: tone curve, sharpening (unsharp mask with overshoot), noise, and JPEG at phone
+  qualities with 4:2:0 chroma (OpenCV's default);
+* a dim room around the bulbs, and the photo either way round (portrait photos have their stripes
+  across columns).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+LUXAPOSE_HZ = (2000.0, 2500.0, 3000.0, 3500.0, 4000.0)
+
+
+@dataclass
+class Photo:
+    image: np.ndarray                  # (H, W, 3) uint8 RGB, as decoded from the JPEG
+    jpeg: bytes
+    centres: dict[int, tuple[float, float]]   # led index → (u, v) of the bulb's centre
+    frequency_hz: dict[int, float]
+    row_time_s: float
+    transposed: bool                   # stripes across columns
+    radii_px: dict[int, float] = field(default_factory=dict)
+
+
+def _line_weight(f, duty, phase, t_lines, exposure, rise_s, floor, n_sub=48):
+    """Mean over each line's exposure of a square wave with finite rise time and an off-floor."""
+    tau = t_lines[:, None] + (np.arange(n_sub) + 0.5)[None, :] / n_sub * exposure
+    x = ((tau - phase) * f) % 1.0
+    # on during [0, duty): the edges are first-order low-passed (rise time ``rise_s``)
+    t_on = x / f
+    t_off = (x - duty) / f
+    on = np.where(x < duty, 1.0 - np.exp(-t_on / rise_s), np.exp(-t_off / rise_s))
+    return floor + (1.0 - floor) * on.mean(axis=1)
+
+
+def phone_photo(seed: int, *, width: int = 2016, height: int = 1512, row_time_s: float = 21e-6,
+                freqs=LUXAPOSE_HZ, min_periods: float = 3.0, overexpose: float = 3.0,
+                jpeg_quality: int | None = None, transpose: bool | None = None,
+                room: bool = True) -> Photo:
+    g = np.random.default_rng(seed)
+    if transpose is None:
+        transpose = bool(g.integers(2))
+    if jpeg_quality is None:
+        jpeg_quality = int(g.integers(70, 96))
+    # sensor frame: lines are rows of the (landscape) sensor
+    H, W = height, width
+    n = len(freqs)
+    exposure = float(g.uniform(0.15, 0.45)) / max(freqs)   # shorter than the fastest half-period
+    t0 = float(g.uniform(0, 1))
+    t_lines = t0 + np.arange(H) * row_time_s
+    lin = np.zeros((H, W), np.float64)
+    yy, xx = np.mgrid[0:H, 0:W]
+    centres, radii = {}, {}
+    # bulbs at spread-out places, each big enough for min_periods stripe periods of its frequency
+    placed = []
+    for i, f in enumerate(freqs):
+        period_lines = 1.0 / (f * row_time_s)
+        r_min = 0.5 * min_periods * period_lines
+        r = float(g.uniform(r_min, max(1.6 * r_min, 60.0)))
+        for _ in range(200):
+            cu, cv = g.uniform(r + 40, W - r - 40), g.uniform(r + 40, H - r - 40)
+            if all(np.hypot(cu - pu, cv - pv) > r + pr + 60 for pu, pv, pr in placed):
+                break
+        placed.append((cu, cv, r))
+        centres[i], radii[i] = (float(cu), float(cv)), r
+        aspect = float(g.uniform(0.85, 1.0))           # seen a little off-axis
+        rot = float(g.uniform(0, np.pi))
+        dx, dy = xx - cu, yy - cv
+        xr = np.cos(rot) * dx + np.sin(rot) * dy
+        yr = (-np.sin(rot) * dx + np.cos(rot) * dy) / aspect
+        rho = np.hypot(xr, yr) / r
+        # soft-edged disk (about a pixel of anti-aliasing and lens blur) with a bright core
+        edge = np.clip((1.0 - rho) * r + 0.5, 0.0, 1.0)
+        core = 0.55 + 0.45 * np.exp(-(rho / 0.55) ** 2)
+        bulb = edge * core
+        glow = 0.08 * np.exp(-np.maximum(rho - 1.0, 0.0) * r / float(g.uniform(4, 15))) * (rho > 1)
+        w = _line_weight(f, float(g.uniform(0.35, 0.65)), float(g.uniform(0, 1 / f)), t_lines,
+                         exposure, float(g.uniform(2e-6, 1.5e-5)), float(g.uniform(0.0, 0.06)))
+        lin += (bulb + glow) * w[:, None] * overexpose * float(g.uniform(0.7, 1.3))
+    if room:
+        # a dim room: a smooth gradient and some texture, unmodulated
+        bg = 0.02 + 0.03 * (xx / W) + 0.02 * np.sin(yy / 97.0) * np.cos(xx / 131.0)
+        lin += np.clip(bg, 0, None)
+    # blooming along the readout (columns of the sensor), then clipping
+    over = np.maximum(lin - 1.0, 0.0)
+    lin = np.minimum(lin, 1.0) + cv2.GaussianBlur(over, (1, 13), sigmaX=0.1, sigmaY=2.0) * 0.3
+    lin += g.normal(0.0, 0.004, lin.shape)
+    lin = np.clip(lin, 0.0, 1.0)
+    tone = lin ** (1 / 2.2)
+    # ISP sharpening (overshoot at edges, stripes included)
+    blur = cv2.GaussianBlur(tone, (0, 0), 1.2)
+    tone = np.clip(tone + 0.6 * (tone - blur), 0.0, 1.0)
+    tint = np.array([1.0, 0.97, 0.9]) * float(g.uniform(0.95, 1.0))   # warm white LEDs
+    rgb = np.clip(np.round(tone[..., None] * tint[None, None, :] * 255.0), 0, 255).astype(np.uint8)
+    if transpose:
+        rgb = np.ascontiguousarray(np.transpose(rgb, (1, 0, 2)))
+        centres = {i: (v, u) for i, (u, v) in centres.items()}
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+                           [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+    assert ok
+    img = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    return Photo(img, buf.tobytes(), centres, {i: float(f) for i, f in enumerate(freqs)},
+                 row_time_s, transpose, radii)
