@@ -18,7 +18,8 @@ Decoding works on a *line profile*: the lit-disk level of a blob in each line (r
 the stripes, with the time between lines (``row_time_s``):
 
 * :func:`decode_frequency` fits, for every candidate frequency, a Fourier series of the fundamental
-  and its harmonics (unknown phase, duty, clipping and blur are absorbed by the harmonics) by
+  and its harmonics (unknown phase, duty, clipping and blur are absorbed by the harmonics) over
+  a quadratic baseline (a bulb's lit level drifts from its rim to its bright core) by
   weighted least squares, and picks the candidate with the smallest residual whose fundamental is
   the dominant component (so that 2 kHz does not win on a 4 kHz LED through its second harmonic);
   the frequency itself is refined on a fine grid around it.
