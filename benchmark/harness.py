@@ -28,6 +28,9 @@ Isolation (``isolation=``), chosen for throughput:
     Inline for the built-ins (``solvers.BUILTINS``, which are tested and seeded), a worker process
     for everything else (entry points, ``file.py:Class``, objects of unknown origin).
 
+``run_solvers(solvers, observations)`` runs several solvers, the built-ins in parallel over forked
+worker processes (one per CPU), frames in chunks; each frame's result is what ``run_solver`` gives.
+
 Time: ``time_ms`` is the wall time of ``solve`` itself (measured where it runs, so the pipe is not
 counted); a frame that timed out reports the time it was given.
 """
@@ -469,6 +472,81 @@ def run_solver(solver: Any, observations: Iterable[Observation], *, timeout_s: f
     return out
 
 
+_pool_work: tuple = ()            # (solvers, observations, timeout_s) in a run_solvers worker
+
+
+def _pool_init(solvers: Sequence[Any], obs: Sequence[Observation], timeout_s: float | None) -> None:
+    global _pool_work
+    _pool_work = (solvers, obs, timeout_s)      # inherited through fork, never pickled
+
+
+def _pool_task(i: int, start: int, stop: int) -> list[FrameResult]:
+    solvers, obs, timeout_s = _pool_work
+    return run_solver(solvers[i], obs[start:stop], timeout_s=timeout_s, isolation="inline")
+
+
+def run_solvers(solvers: Sequence[Any], observations: Iterable[Observation], *,
+                timeout_s: float | None = 10.0, workers: int | None = None,
+                progress: Callable[[int, int], None] | None = None) -> list[list[FrameResult]]:
+    """:func:`run_solver` (isolation ``'auto'``) for each of ``solvers``: their results, in order.
+
+    The solvers that run inline (the built-ins) are spread over ``workers`` forked processes
+    (default: the CPUs this process may use), each solver's frames in ``workers`` chunks so that
+    one slow solver does not leave the other CPUs idle.  A frame's result is the same in any
+    process: the built-ins hold no state across frames and draw their randomness per frame, and
+    each frame's ``time_ms`` is still measured around its own ``solve``, one process per CPU.  The
+    others (plug-ins, with their own worker process) run here afterwards, one at a time, so that
+    their times too are taken on an otherwise idle machine.  ``progress(done, total)`` counts frames
+    over all solvers.
+    """
+    obs_list = list(observations)
+    made = []
+    for s in solvers:
+        if isinstance(s, str) and ":" not in s and _builtin_name(s):
+            from solvers import make_solver
+
+            s = make_solver(s)
+        made.append(s)
+    pooled = [i for i, s in enumerate(made) if not isinstance(s, str) and _is_builtin(s)]
+    if workers is None:
+        from .executor import _cores
+
+        workers = _cores()
+    if (workers < 2 or len(obs_list) < 2 or "fork" not in mp.get_all_start_methods()
+            or mp.current_process().daemon):          # a daemonic process may not start workers
+        pooled = []
+    out: list[list[FrameResult] | None] = [None] * len(made)
+    total, done = len(made) * len(obs_list), 0
+    if pooled:
+        from concurrent.futures import ProcessPoolExecutor
+
+        n = len(obs_list)
+        bounds = [(n * k // workers, n * (k + 1) // workers) for k in range(workers)]
+        bounds = [b for b in bounds if b[1] > b[0]]
+        parts: dict[int, list] = {i: [None] * len(bounds) for i in pooled}
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_pool_init,
+                                 initargs=(made, obs_list, timeout_s)) as ex:
+            futures = {ex.submit(_pool_task, i, a, b): (i, k) for i in pooled for k, (a, b) in enumerate(bounds)}
+            try:
+                for f, (i, k) in futures.items():
+                    parts[i][k] = f.result()
+                    done += len(parts[i][k])
+                    if progress:
+                        progress(done, total)
+            except BaseException:
+                ex.shutdown(wait=True, cancel_futures=True)
+                raise
+        for i in pooled:
+            out[i] = [r for part in parts[i] for r in part]
+    for i, s in enumerate(made):
+        if out[i] is None:
+            base = done
+            out[i] = run_solver(s, obs_list, timeout_s=timeout_s,
+                                progress=(lambda d, t, b=base: progress(b + d, total)) if progress else None)
+            done += len(obs_list)
+    return out
+
+
 def _settle(obs, name, kind, payload, dt, timeout_s) -> FrameResult:
     if kind == "timeout" or (timeout_s is not None and timeout_s > 0 and dt > timeout_s and kind != "raised"):
         return _failed(obs, name, "timeout", f"ran past the time limit of {timeout_s:g} s ({dt:.3g} s)",
@@ -498,4 +576,4 @@ class _SpecOnly:
         return self.spec.rpartition(":")[2] if ":" in self.spec else self.spec
 
 
-__all__ = ["FAILURES", "FrameResult", "HarnessError", "run_solver", "validate"]
+__all__ = ["FAILURES", "FrameResult", "HarnessError", "run_solver", "run_solvers", "validate"]

@@ -361,16 +361,31 @@ def _plugin_spec(spec: str) -> str:
 
 
 def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[str] | None = None,
-                     mode: str = "oracle", timeout_s: float = 10.0, progress: bool = True) -> pd.DataFrame:
-    """Detect, solve with every solver, score and report ``dataset`` into ``out``."""
+                     mode: str = "oracle", timeout_s: float = 10.0, progress: bool = True,
+                     timings: dict[str, float] | None = None) -> pd.DataFrame:
+    """Detect, solve with every solver, score and report ``dataset`` into ``out``.
+
+    ``timings``, if given, receives the wall seconds of each stage (``open_s``, ``detect_s``,
+    ``solve_s``, ``score_s``, ``report_s``): what ``python -m benchmarks evaluate`` prints."""
     from tqdm import tqdm
 
     from . import evaluate, harness, report
     from solvers import available_solvers, make_solver
 
+    last = time.perf_counter()
+
+    def stage(name: str) -> None:          # the stage that ends now
+        nonlocal last
+        now = time.perf_counter()
+        if timings is not None:
+            timings[name] = now - last
+        last = now
+
     ds = open_dataset(dataset)
     out = Path(out)
+    stage("open_s")
     dets = detect_frames(ds, mode, progress)     # before anything is written: a bad image stops here
+    stage("detect_s")
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "detections.csv", dets.to_csv(index=False))
     obs = observations(ds, dets)
@@ -378,17 +393,22 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
     gt, led_pixels = ds.truth()
     frames = ds.frames.merge(gt.rename(columns={"x_m": "true_x_m", "y_m": "true_y_m", "z_m": "true_z_m"}),
                              on="frame_id")
+    # A plug-in file (path.py:Class) is never imported here: the harness builds it in its worker
+    # process, so that its import, constructor or solve may raise, hang or crash and the run
+    # records it (failure 'load', 'timeout', 'crash') and goes on.
+    specs = [_plugin_spec(name) if ":" in name else make_solver(name) for name in names]
+    with tqdm(total=len(specs) * len(obs), desc="solve", unit="frame", disable=not progress,
+              leave=False) as bar:
+        results = harness.run_solvers(specs, obs, timeout_s=timeout_s,
+                                      progress=lambda done, _total: bar.update(done - bar.n))
     rows = []
-    for name in tqdm(names, desc="solve", unit="solver", disable=not progress, leave=False):
-        # A plug-in file (path.py:Class) is never imported here: the harness builds it in its
-        # worker process, so that its import, constructor or solve may raise, hang or crash
-        # and the run records it (failure 'load', 'timeout', 'crash') and goes on.
-        solver = _plugin_spec(name) if ":" in name else make_solver(name)
-        for r in harness.run_solver(solver, obs, timeout_s=timeout_s):
+    for rs in results:
+        for r in rs:
             rows.append({"frame_id": int(r.frame_id), "solver": r.solver, "ok": bool(r.ok),
                          "reason": r.reason or "", "x_m": r.position[0], "y_m": r.position[1],
                          "z_m": r.position[2], "time_ms": r.time_ms})
     est = pd.DataFrame(rows)
+    stage("solve_s")
     per_frame = est.merge(frames, on="frame_id")
     # The bound for each frame's own geometry (the LEDs detected with an id) and the centroid
     # noise measured over the frames with the same LED count.
@@ -400,8 +420,10 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
     table = evaluate.metrics(scored)
     meta = {"dataset_sha256": ds.sha256, "package_version": ds.manifest.get("package_version"),
             "scene": ds.scene.name, "mode": mode}
+    stage("score_s")
     report.write_scene_report(scored, table, ds.scene.name, out, room_size_m=ds.scene.room.size_m)
     atomic_write(out / "meta.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    stage("report_s")
     return table
 
 

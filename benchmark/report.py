@@ -94,6 +94,19 @@ def _atomic_write_text(path: Path, text: str) -> Path:
     return _atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def _figure_grid(nrows: int, ncols: int, width: float, height: float, *, left: float, right: float,
+                 bottom: float, top: float, wspace: float, hspace: float, **subplot_kw):
+    """A figure of ``width`` × ``height`` inches with a grid of axes whose margins and gaps are
+    given in inches.  A fixed layout because constrained_layout measured every text of the figure
+    again on each save: more than half of a plot's time (0.6 of the 1.1 s of a PE map)."""
+    cell_w = (width - left - right - (ncols - 1) * wspace) / ncols
+    cell_h = (height - bottom - top - (nrows - 1) * hspace) / nrows
+    fig = plt.figure(figsize=(width, height))
+    gs = fig.add_gridspec(nrows, ncols, left=left / width, right=1 - right / width, bottom=bottom / height,
+                          top=1 - top / height, wspace=wspace / cell_w, hspace=hspace / cell_h)
+    return fig, gs.subplots(squeeze=False, **subplot_kw)
+
+
 def _atomic_savefig(fig, path: Path) -> Path:
     import io
 
@@ -237,8 +250,10 @@ def plot_pe_map(scored: pd.DataFrame, solver: str, scene_name: str, path: Path,
     n = max(1, len(counts))
     ncols = min(4, n)
     nrows = math.ceil(n / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(max(6.5, 3.4 * ncols + 1.2), 3.3 * nrows + 1.0),
-                             squeeze=False, constrained_layout=True)
+    width, height = max(6.5, 3.4 * ncols + 1.2), 3.3 * nrows + 1.0
+    bottom, top = 0.55, 0.8                      # inches: the x labels; the title, two lines at most
+    fig, axes = _figure_grid(nrows, ncols, width, height, left=0.7, right=1.3, bottom=bottom, top=top,
+                             wspace=0.8, hspace=0.75)
     key = "pose_id" if "pose_id" in d else ["true_x_m", "true_y_m"]
 
     def agg(dk: pd.DataFrame) -> pd.DataFrame:
@@ -287,10 +302,13 @@ def plot_pe_map(scored: pd.DataFrame, solver: str, scene_name: str, path: Path,
             ax.set_xlim(0, float(room_size_m[0]))
             ax.set_ylim(0, float(room_size_m[1]))
         ax.set_aspect("equal")
-        ax.set_title(f"{k} LEDs")
+        ax.set_title(f"{k} LEDs", y=1.0)   # where it goes anyway, without measuring the axes for it
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-    fig.colorbar(mappable, ax=axes.ravel().tolist(), label="positioning error PE (mm)", shrink=0.9)
+    # the colour bar in the right margin, 90 % of the panels' height
+    grid_h = 1 - (bottom + top) / height
+    cax = fig.add_axes((1 - 1.05 / width, bottom / height + 0.05 * grid_h, 0.18 / width, 0.9 * grid_h))
+    fig.colorbar(mappable, cax=cax, label="positioning error PE (mm)")
     any_bad = any(p["all_failed"].astype(bool).any() for p in per.values())
     fig.suptitle(f"{scene_name}: PE over the floor, solver {solver}"
                  + ("\n(red ×: every frame at that point failed)" if any_bad else ""))
@@ -343,6 +361,31 @@ def plot_pe_cdf(scored: pd.DataFrame, scene_name: str, path: Path,
     return _atomic_savefig(fig, path)
 
 
+def _draw_plots(jobs: Sequence[tuple[Any, tuple]]) -> list[Path]:
+    """Run the plot functions ``jobs`` (``(fn, args)``, each writing one PNG), returning their paths
+    in order.  A plot is 0.3–1 s of single-threaded matplotlib and a scene has one PE map per
+    solver, so with more than one CPU they are drawn in forked worker processes (same bytes: Agg
+    is deterministic).  Where fork is unavailable they are drawn here: a spawned worker would
+    spend longer importing matplotlib and pandas than most plots take; likewise in a daemonic
+    process, which may not start workers."""
+    import multiprocessing as mp
+
+    from .executor import _cores
+
+    workers = min(_cores(), len(jobs))
+    if workers < 2 or "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
+        return [fn(*args) for fn, args in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as ex:
+        futures = [ex.submit(fn, *args) for fn, args in jobs]
+        try:
+            return [f.result() for f in futures]
+        except BaseException:
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
 # ------------------------------------------------------------------------------- scene report
 def _metrics_md(m: pd.DataFrame, first: str, first_label: str) -> str:
     header = ["solver", first_label, "frames", "failed", "RMSE_x (mm)", "RMSE_y (mm)", "RMSE_z (mm)",
@@ -384,16 +427,19 @@ def write_scene_report(scored: pd.DataFrame, metrics_df: pd.DataFrame, scene_nam
 
     solvers = sorted(scored["solver"].astype(str).unique()) if len(scored) else []
     plots: list[tuple[str, str]] = []
+    jobs: list[tuple[Any, tuple]] = []
     if len(metrics_df) and "led_count" in metrics_df:
-        written.append(plot_rmse_vs_leds(scored, metrics_df, scene_name, out / "rmse_vs_leds.png"))
+        jobs.append((plot_rmse_vs_leds, (scored, metrics_df, scene_name, out / "rmse_vs_leds.png")))
         plots.append(("RMSE against LED count (cf. the study's Fig. 5)", "rmse_vs_leds.png"))
     if len(scored):
-        written.append(plot_pe_cdf(scored, scene_name, out / "pe_cdf.png", fail_threshold_m))
+        jobs.append((plot_pe_cdf, (scored, scene_name, out / "pe_cdf.png", fail_threshold_m)))
         plots.append(("Cumulative distribution of PE", "pe_cdf.png"))
         for s in solvers:
             name = f"pe_map_{safe_name(s)}.png"
-            written.append(plot_pe_map(scored, s, scene_name, out / name, room_size_m))
+            mine = scored[scored["solver"].astype(str) == s]        # only its rows go to the worker
+            jobs.append((plot_pe_map, (mine, s, scene_name, out / name, room_size_m)))
             plots.append((f"PE over the floor, {s} (cf. the study's Fig. 4)", name))
+    written += _draw_plots(jobs)
 
     n_frames = scored["frame_id"].nunique() if "frame_id" in scored else len(scored)
     md = [f"# {scene_name}: results\n",

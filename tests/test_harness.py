@@ -11,7 +11,7 @@ import pytest
 
 from benchmark.camera import Camera
 from benchmark.geometry import LedMap
-from benchmark.harness import FrameResult, run_solver, validate
+from benchmark.harness import FrameResult, run_solver, run_solvers, validate
 from benchmark.records import Detections, Estimate, Observation
 
 HERE = Path(__file__).resolve()
@@ -142,6 +142,32 @@ def test_worker_overhead_per_frame_is_small():
     dt = time.perf_counter() - t0
     assert all(r.ok for r in res)
     assert dt < 10, dt          # generous for a loaded 2-core machine (typically < 0.5 s)
+
+
+def test_run_solvers_gives_what_each_solver_gives_alone():
+    """The built-ins spread over worker processes, frames in chunks; a plug-in in its own worker:
+    the same results, in order, as one run_solver per solver."""
+    from benchmark.geometry import led_map, poses, visible
+    from benchmark.scene import load_scene
+    from solvers import make_solver
+
+    scene = load_scene("paper-sim")
+    cam, leds = Camera.from_spec(scene.camera, 0.25), led_map(scene)
+    g = np.random.default_rng(7)
+    frames = []
+    for p in list(poses(scene))[:6]:
+        vis = visible(cam, p, leds)
+        uv = cam.project(leds.positions[vis], p.R_wc, p.C) + g.normal(0, 0.3, (int(vis.sum()), 2))
+        frames.append(Observation(f"pose-{p.pose_id}", Detections.from_points(leds.ids[vis], uv), cam, leds))
+    solvers = ["va_ica", "p3p_lambdatwist", SPEC, "pnp_sqpnp"]
+    got = run_solvers(solvers, frames, timeout_s=10, workers=2)
+    assert sum(r.ok for rs in got for r in rs) >= 3 * len(frames)      # real estimates compared
+    for spec, rs in zip(solvers, got):
+        alone = run_solver(spec if ":" in spec else make_solver(spec), frames, timeout_s=10)
+        assert [(r.frame_id, r.solver) for r in rs] == [(r.frame_id, r.solver) for r in alone]
+        for a, b in zip(rs, alone):
+            assert (a.ok, a.reason, a.failure) == (b.ok, b.reason, b.failure), spec
+            np.testing.assert_array_equal(a.position, b.position)
 
 
 @pytest.mark.parametrize("bad", ["nope", f"{HERE}:Missing", "/no/such/file.py:X"])

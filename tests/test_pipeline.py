@@ -27,6 +27,22 @@ def test_run_writes_report_with_required_columns(ci_small_run):
     assert best.fail_rate == 0 and best.rmse_3d_m < 0.05
 
 
+def test_evaluate_gives_the_same_figures_again_and_its_stage_times(ci_small_run, tmp_path):
+    """Solvers and plots run in worker processes: a second evaluation (two solvers) reproduces the
+    first one's per-frame results, and ``timings`` gets every stage."""
+    from benchmark.pipeline import evaluate_dataset
+
+    report, dataset = ci_small_run
+    timings = {}
+    evaluate_dataset(dataset, tmp_path / "r", solvers=["va_ica", "pnp_sqpnp"], progress=False,
+                     timings=timings)
+    assert set(timings) == {"open_s", "detect_s", "solve_s", "score_s", "report_s"}
+    assert all(v >= 0 for v in timings.values())
+    a, b = pd.read_csv(report / "per_frame.csv"), pd.read_csv(tmp_path / "r" / "per_frame.csv")
+    a = a[a.solver.isin(["va_ica", "pnp_sqpnp"])].reset_index(drop=True)
+    pd.testing.assert_frame_equal(a.drop(columns="time_ms"), b.drop(columns="time_ms"))
+
+
 def test_rendered_leds_match_an_independent_opencv_projection(ci_small_run):
     report, dataset = ci_small_run
     ds = open_dataset(dataset)

@@ -116,6 +116,18 @@ def test_scene_report_deterministic(results, tmp_path):
         assert (tmp_path / "a" / p.name).read_bytes() == p.read_bytes(), p.name
 
 
+def test_plots_drawn_in_worker_processes_are_the_bytes_drawn_here(results, tmp_path, monkeypatch):
+    from benchmark import executor
+
+    monkeypatch.setattr(executor, "_cores", lambda: 1)     # no workers: every plot in this process
+    rp.write_scene_report(results["scored"], results["metrics"], "paper-sim", tmp_path / "a",
+                          room_size_m=(2.0, 2.0, 2.0))
+    pngs = sorted((results["root"] / "paper-sim").glob("*.png"))
+    assert len(pngs) == 4
+    for p in pngs:
+        assert (tmp_path / "a" / p.name).read_bytes() == p.read_bytes(), p.name
+
+
 def test_atomic_write_keeps_old_file_on_failure(tmp_path, monkeypatch):
     p = tmp_path / "x.md"
     rp._atomic_write_text(p, "old\n")
