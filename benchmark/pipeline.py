@@ -180,7 +180,8 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
                 _stage_stats[k] += v
         return data
 
-    # numpy, the noise and cv2.imencode release the GIL: the frames of a pose run in threads
+    # numpy, cv2, the noise kernel (Dr.Jit) and the PNG compression (libdeflate) release the
+    # GIL: the frames of a pose run in threads
     n = max(1, min(len(frames), apply_drjit_threads() or os.cpu_count() or 1))
     if n == 1:
         out = {fr.image: frame(fr) for fr in frames}
@@ -230,17 +231,31 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
         log.info("resuming: %d of %d poses already rendered", len(pose_ids) - len(todo), len(pose_ids))
     writer.commit("partial")
 
-    def finished(pid: int, files: dict[str, bytes]) -> None:
+    def write_pose(files: dict[str, bytes]) -> None:
         t = time.perf_counter()
         for rel, data in files.items():
             writer.write(rel, data)
         writer.commit("partial")
         _stage_stats["write_s"] += time.perf_counter() - t
 
-    tasks = [(pid, (scene, by_pose[pid][0].pose, by_pose[pid], keep_layers)) for pid in todo]
-    run_tasks(render_pose_frames, tasks, finished, executor=executor, workers=workers,
-              scheduler=scheduler, progress=progress, unit="pose",
-              frames_per_task=len(scene.leds.led_counts), desc=f"render {scene.name}")
+    # One writer thread, in order: a pose's files are hashed, written and fsynced while the next
+    # pose renders (~15 ms a 12.8 MP frame, most of it waiting on the disk).  A write error
+    # surfaces at the next pose, or at the end; leaving the block waits for the writes queued.
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(1, thread_name_prefix="occbench-write") as wpool:
+        queued: list = []
+
+        def finished(pid: int, files: dict[str, bytes]) -> None:
+            while queued and queued[0].done():
+                queued.pop(0).result()          # (raises a failed write's error)
+            queued.append(wpool.submit(write_pose, files))
+
+        tasks = [(pid, (scene, by_pose[pid][0].pose, by_pose[pid], keep_layers)) for pid in todo]
+        run_tasks(render_pose_frames, tasks, finished, executor=executor, workers=workers,
+                  scheduler=scheduler, progress=progress, unit="pose",
+                  frames_per_task=len(scene.leds.led_counts), desc=f"render {scene.name}")
+        for f in queued:
+            f.result()
 
     all_frames = [fr for pid in pose_ids for fr in by_pose[pid]]
     writer.write("camera.json", json.dumps(camera_json(scene), indent=1, sort_keys=True) + "\n")

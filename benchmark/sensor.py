@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -40,12 +41,18 @@ from typing import Any, Iterable, Mapping
 import cv2
 import numpy as np
 
+from . import sensor_kernel
 from .camera import Camera
 from .occ import led_waveforms, line_weights
 from .scene import PHOTON_ENERGY_J, CameraSpec, SensorSpec, rng as scene_rng
 
 BLOOM_SHARE = 0.25      # of a saturated pixel's excess, to each neighbour per step (chosen)
 BLOOM_STEPS = 24
+NORMAL_MIN_E = sensor_kernel.NORMAL_MIN_E   # mean e⁻ from which shot noise is drawn as a normal
+_JIT_MAPS_LOCK = threading.Lock()
+_SENSORS: dict = {}
+_SENSORS_LOCK = threading.Lock()
+MAX_CACHED_SENSORS = 2
 
 
 def _camera_seed(spec: CameraSpec) -> int:
@@ -72,11 +79,22 @@ class Sensor:
     @classmethod
     def from_spec(cls, camera_spec: CameraSpec, scale: float = 1.0, seed: int | None = None) -> "Sensor":
         """The sensor of ``camera_spec`` at render ``scale``; ``seed`` fixes the PRNU/DSNU patterns
-        (default: derived from the camera's name and resolution, so one camera model is one sensor)."""
-        pw, ph = (p * 1e-3 for p in camera_spec.pixel_size_mm)
-        return cls(spec=camera_spec.sensor, camera=Camera.from_spec(camera_spec, scale),
-                   pixel_area_m2=pw * ph,
-                   pattern_seed=_camera_seed(camera_spec) if seed is None else int(seed))
+        (default: derived from the camera's name and resolution, so one camera model is one sensor).
+
+        The last few sensors are kept (their fixed maps take ~1 s of CPU to build at 12.8 MP, and
+        every pose of a render asks for the same one); treat a sensor as immutable."""
+        key = (camera_spec.model_dump_json(), float(scale), seed)
+        with _SENSORS_LOCK:
+            hit = _SENSORS.pop(key, None)
+            if hit is None:
+                pw, ph = (p * 1e-3 for p in camera_spec.pixel_size_mm)
+                hit = cls(spec=camera_spec.sensor, camera=Camera.from_spec(camera_spec, scale),
+                          pixel_area_m2=pw * ph,
+                          pattern_seed=_camera_seed(camera_spec) if seed is None else int(seed))
+            _SENSORS[key] = hit                         # most recently used last
+            while len(_SENSORS) > MAX_CACHED_SENSORS:
+                _SENSORS.pop(next(iter(_SENSORS)))
+        return hit
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -101,7 +119,8 @@ class Sensor:
 
     @property
     def falloff(self) -> np.ndarray:
-        """cos⁴ θ per pixel, (H, W) float64 (θ through the exact inverse lens model)."""
+        """cos⁴ θ per pixel, (H, W) float32 (θ through the exact inverse lens model; float32's
+        resolution is far below the 1e-5 error of the interpolation that makes large maps)."""
         if "falloff" not in self._cache:
             self._cache["falloff"] = _falloff(self.camera)
         return self._cache["falloff"]
@@ -135,21 +154,74 @@ class Sensor:
         """Mean e⁻ per (W m⁻² sr⁻¹) per pixel, PRNU and cos⁴θ included: (H, W) float32."""
         if "emap" not in self._cache:
             self._cache["emap"] = np.maximum(self.electrons_per_radiance * self.falloff
-                                             * self.prnu_map, 0.0).astype(np.float32)
+                                             * self.prnu_map, 0.0).astype(np.float32, copy=False)
         return self._cache["emap"]
+
+    def jit_maps(self):
+        """The electron and DSNU maps as flat Dr.Jit arrays (for :mod:`.sensor_kernel`), once."""
+        with _JIT_MAPS_LOCK:          # the frames of a pose run in threads
+            if "jit_maps" not in self._cache:
+                self._cache["jit_maps"] = (sensor_kernel.to_jit(self.electron_map),
+                                           sensor_kernel.to_jit(self.dsnu_map))
+        return self._cache["jit_maps"]
 
     def capture_raw(self, radiance_hw: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """The raw frame (EMVA 1288 stages 1–5), uint16 DN.
 
-        Vectorised in float32.  Shot noise and dark current are one Poisson draw of their summed
-        mean (exact: independent Poisson counts add); it is drawn exactly (:func:`poisson_small`,
-        numpy's Poisson) below :data:`NORMAL_MIN_E` e⁻ and as the normal approximation
-        N(μ, μ) above it (skew 1/√μ ≤ 0.045), where it merges with the read noise into one draw.
+        Shot noise and dark current are one Poisson draw of their summed mean (exact:
+        independent Poisson counts add), drawn exactly below :data:`NORMAL_MIN_E` e⁻ and as the
+        normal approximation N(μ, μ) above it (skew 1/√μ ≤ 0.045), where it merges with the read
+        noise into one draw.  Computed by the fused Dr.Jit kernel of :mod:`.sensor_kernel` (its
+        draws keyed by one 64-bit number from ``rng``), or where Dr.Jit's LLVM backend is
+        unavailable by the numpy chain (:meth:`_capture_raw_numpy`).
         """
-        s = self.spec
         L = np.asarray(radiance_hw, dtype=np.float32)
         if L.shape != self.shape:
             raise ValueError(f"radiance has shape {L.shape}, the sensor is {self.shape} (H, W)")
+        if not sensor_kernel.available():
+            return self._capture_raw_numpy(L, rng)
+        s = self.spec
+        key = int(rng.integers(0, 1 << 63))
+        emap, dsnu = self.jit_maps()
+        dn = sensor_kernel.expose(L, emap, dsnu, key, s, self.max_dn)
+        top = int(dn.max())
+        if top == sensor_kernel.BAD_DN:
+            raise ValueError("radiance must be finite and non-negative")
+        out = dn.astype(np.uint16).reshape(self.shape)
+        # a pixel at full well reads saturation_dn (or one less, float32 rounding): its lines may
+        # hold excess charge; their electrons are drawn again (the same draws) and bloomed
+        if s.blooming and top >= self.saturation_dn - 1:
+            axis = 0 if s.readout == "rows" else 1
+            H, W = self.shape
+            lines = np.flatnonzero((out >= self.saturation_dn - 1).any(axis=axis))
+            pix = (np.arange(H)[:, None] * W + lines[None, :] if axis == 0
+                   else lines[:, None] * W + np.arange(W)[None, :])
+            e = sensor_kernel.expose(L.reshape(-1)[pix], self.electron_map.reshape(-1)[pix],
+                                     self.dsnu_map.reshape(-1)[pix], key, s, self.max_dn,
+                                     index=pix.reshape(-1), electrons=True).reshape(pix.shape)
+            q = self._quantise(bloom(e.astype(np.float64), s.full_well_e, axis).astype(np.float32))
+            if axis == 0:
+                out[:, lines] = q
+            else:
+                out[lines, :] = q
+        return out
+
+    def _quantise(self, e: np.ndarray) -> np.ndarray:
+        """Electrons (float32, modified in place) → uint16 DN: full-well clip, gain, black level,
+        rounding, the ADC's range."""
+        s = self.spec
+        np.minimum(e, np.float32(s.full_well_e), out=e)
+        e *= np.float32(s.gain_dn_per_e)
+        e += np.float32(s.black_level_dn + 0.5)
+        np.floor(e, out=e)
+        np.clip(e, 0, self.max_dn, out=e)
+        return e.astype(np.uint16)
+
+    def _capture_raw_numpy(self, L: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """:meth:`capture_raw` in numpy, float32 (the fallback without Dr.Jit's LLVM backend):
+        the Poisson count by :func:`poisson_small` (inversion, then numpy's Poisson) below
+        :data:`NORMAL_MIN_E`."""
+        s = self.spec
         lo, hi = L.min(), L.max()
         if not (lo >= 0 and np.isfinite(hi)):
             raise ValueError("radiance must be finite and non-negative")
@@ -176,12 +248,7 @@ class Sensor:
         if s.blooming and e.max() > s.full_well_e:
             e = bloom(e.astype(np.float64), s.full_well_e,
                       axis=0 if s.readout == "rows" else 1).astype(np.float32)
-        np.minimum(e, np.float32(s.full_well_e), out=e)
-        e *= np.float32(s.gain_dn_per_e)
-        e += np.float32(s.black_level_dn + 0.5)
-        np.floor(e, out=e)
-        np.clip(e, 0, self.max_dn, out=e)
-        return e.astype(np.uint16)
+        return self._quantise(e)
 
     def isp(self, raw: np.ndarray) -> np.ndarray:
         """Phone ISP on a raw frame: → (H, W) or (H, W, 3) uint16 (png16) or uint8 (jpeg)."""
@@ -214,7 +281,6 @@ _PATTERN_CACHE: dict = {}
 FALLOFF_STEP = 16     # cos⁴θ is smooth: exact on a coarse grid, bilinear in between
 
 
-NORMAL_MIN_E = 500.0   # mean e⁻ from which shot noise is drawn as its normal approximation
 POISSON_INVERSION_MAX = 8.0   # below this mean, Poisson by vectorised inversion
 
 
@@ -265,23 +331,35 @@ def _falloff(cam: Camera) -> np.ndarray:
     W, H = cam.width, cam.height
     # bilinear error ≈ (step / f)² / 2 relative: keep it below 1e-5
     st = int(min(FALLOFF_STEP, np.floor(0.0045 * min(cam.fx, cam.fy))))
-    if st <= 1 or W * H <= 250_000:
-        out = cam.field_cos().astype(np.float64) ** 4
+    if not np.any(cam.dist):
+        # no distortion: cos⁴θ = 1 / (1 + x² + y²)², exact, from the normalised coordinates of
+        # the rows and columns (a fisheye-wide camera such as paper-sim's table one would need a
+        # 2-pixel grid below: 1.5 s instead of ~0.05)
+        y = ((np.arange(H) - cam.cy) / cam.fy).astype(np.float32)[:, None]
+        x = ((np.arange(W) - cam.cx) / cam.fx).astype(np.float32)[None, :] - np.float32(cam.K[0, 1] / cam.fx) * y
+        out = x * x + y * y
+        out += 1
+        np.square(out, out=out)
+        np.reciprocal(out, out=out)
+    elif st <= 1 or W * H <= 250_000:
+        out = (cam.field_cos().astype(np.float64) ** 4).astype(np.float32)
     else:
         gx = np.arange(-1, (W - 1) // st + 3) * float(st)
         gy = np.arange(-1, (H - 1) // st + 3) * float(st)
         u, v = np.meshgrid(gx, gy)
         xn = cam.undistort_normalized(np.stack([u, v], axis=-1))
         coarse = (1.0 / (1.0 + (xn ** 2).sum(-1))) ** 2                  # cos⁴ = 1/(1+r²)²
-        # separable bilinear weights in float64 (exact grid nodes; the error is O(step² θ''))
+        # separable bilinear weights (exact grid nodes; the error is O(step² θ'')): down the
+        # rows at the coarse width in float64 first, then across in float32 (two full-frame
+        # passes, not a dozen in float64: ~0.2 s of a 12.8 MP render's set-up instead of 1.5)
         fx = np.arange(W) / st + 1.0
         fy = np.arange(H) / st + 1.0
         ix, iy = np.floor(fx).astype(np.intp), np.floor(fy).astype(np.intp)
-        tx, ty = (fx - ix)[None, :], (fy - iy)[:, None]
-        c = coarse
-        top = c[iy][:, ix] * (1 - tx) + c[iy][:, ix + 1] * tx
-        bot = c[iy + 1][:, ix] * (1 - tx) + c[iy + 1][:, ix + 1] * tx
-        out = top * (1 - ty) + bot * ty
+        tx, ty = (fx - ix).astype(np.float32)[None, :], (fy - iy)[:, None]
+        rows = (coarse[iy] * (1 - ty) + coarse[iy + 1] * ty).astype(np.float32)   # (H, coarse W)
+        out = np.take(rows, ix, axis=1)
+        out *= 1 - tx
+        out += np.take(rows, ix + 1, axis=1) * tx
     if len(_FALLOFF_CACHE) >= 4:
         _FALLOFF_CACHE.pop(next(iter(_FALLOFF_CACHE)))
     _FALLOFF_CACHE[key] = out
@@ -367,10 +445,10 @@ def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = Non
         t0 = frame_start_time(g)
     active = [int(i) for i in active_leds]
     waves = led_waveforms(scene.leds.modulation, active, scene.seed)
-    out = ambient.astype(np.float32, copy=True)
     weights = {}
-    # sparse layers (benchmark.render.LedLayers) add themselves without being made dense
-    sparse = hasattr(led_layers, "add_weighted")
+    # sparse layers (benchmark.render.LedLayers) are summed without being made dense
+    sparse = hasattr(led_layers, "weighted_sum")
+    out = None if sparse else ambient.astype(np.float32, copy=True)
     for i in active:
         if i not in led_layers:
             raise KeyError(f"no layer for active LED {i}")
@@ -383,7 +461,11 @@ def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = Non
         if not sparse:
             out += lay * (w[:, None] if s.readout == "rows" else w[None, :])
     if sparse:
-        led_layers.add_weighted(out, weights, 0 if s.readout == "rows" else 1)
+        out = led_layers.weighted_sum(weights, 0 if s.readout == "rows" else 1, (H, W))
+        has_ambient = (layers.get("has_ambient", True) if isinstance(layers, Mapping)
+                       else getattr(layers, "has_ambient", True))
+        if has_ambient:          # (a render without an ambient light has a zero layer)
+            out += ambient
     return (out, weights, t0) if return_weights else out
 
 
@@ -444,24 +526,55 @@ def extension(sensor_spec: SensorSpec) -> str:
 
 
 def encode(dn: np.ndarray, sensor_spec: SensorSpec) -> bytes:
-    """The image file's bytes: 16-bit PNG (``png16``) or baseline JPEG at ``jpeg_quality``."""
+    """The image file's bytes: 16-bit PNG (``png16``, :func:`png_bytes`) or baseline JPEG at
+    ``jpeg_quality``."""
     img = np.asarray(dn)
+    if sensor_spec.output != "jpeg":
+        return png_bytes(img.astype(np.uint16, copy=False))
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-    if sensor_spec.output == "jpeg":
-        if img.dtype != np.uint8:
-            img = np.clip(img, 0, 255).astype(np.uint8)
-        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(sensor_spec.jpeg_quality),
-                                             cv2.IMWRITE_JPEG_OPTIMIZE, 0])
-    else:
-        # zlib level 1, no PNG row filter: a noisy 12.8 MP frame encodes ~4x faster than with
-        # libpng's adaptive filters at level 3, and the file is no larger (measured)
-        ok, buf = cv2.imencode(".png", img.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 1,
-                                                               cv2.IMWRITE_PNG_FILTER,
-                                                               cv2.IMWRITE_PNG_FILTER_NONE])
+    if img.dtype != np.uint8:
+        img = np.clip(img, 0, 255).astype(np.uint8)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(sensor_spec.jpeg_quality),
+                                         cv2.IMWRITE_JPEG_OPTIMIZE, 0])
     if not ok:
         raise ValueError("OpenCV could not encode the image")
     return buf.tobytes()
+
+
+PNG_DEFLATE_LEVEL = 1
+
+
+def png_bytes(img: np.ndarray) -> bytes:
+    """A (H, W) grey or (H, W, 3) RGB uint8/uint16 image as a PNG file: no row filter, one IDAT
+    chunk compressed by libdeflate (``imagecodecs``) at level :data:`PNG_DEFLATE_LEVEL`.
+
+    Why not OpenCV's encoder (zlib level 1, no filter): on a noisy 12.8 MP 16-bit frame libdeflate
+    level 1 takes half the time and makes a 10 % smaller file (measured: 0.12 s and 3.9 MB against
+    0.25 s and 4.3 MB), and releases the GIL, so the frames of a pose encode in parallel threads.
+    (Row filters do not pay on sensor noise.)  Deterministic: same pixels, same bytes."""
+    import zlib
+
+    import imagecodecs
+
+    img = np.asarray(img)
+    if img.dtype not in (np.uint8, np.uint16) or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
+        raise ValueError(f"PNG: expected (H, W) or (H, W, 3) uint8/uint16, got {img.shape} {img.dtype}")
+    H, W = img.shape[:2]
+    row = img.reshape(H, -1)
+    raw = np.empty((H, 1 + row.shape[1] * img.itemsize), dtype=np.uint8)
+    raw[:, 0] = 0                                   # filter type 0 (none) on every row
+    raw[:, 1:].view(">u2" if img.itemsize == 2 else np.uint8)[:] = row   # PNG is big-endian
+    idat = imagecodecs.deflate_encode(raw, level=PNG_DEFLATE_LEVEL)     # zlib stream
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (len(data).to_bytes(4, "big") + kind + data
+                + zlib.crc32(data, zlib.crc32(kind)).to_bytes(4, "big"))
+
+    ihdr = (W.to_bytes(4, "big") + H.to_bytes(4, "big")
+            + bytes([8 * img.itemsize, 0 if img.ndim == 2 else 2, 0, 0, 0]))
+    return b"".join([b"\x89PNG\r\n\x1a\n", chunk(b"IHDR", ihdr), chunk(b"IDAT", idat),
+                     chunk(b"IEND", b"")])
 
 
 def decode(data: bytes | bytearray | str | Path) -> np.ndarray:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from benchmark import sensor as S
+from benchmark import sensor_kernel as K
 from benchmark.scene import (CameraSpec, SensorSpec, camera_preset, rng,
                              scene_from_dict, _read_yaml, SCENES_DIR, PHOTON_ENERGY_J)
 from benchmark.camera import Camera
@@ -25,13 +26,23 @@ def small_spec(**sensor) -> CameraSpec:
                       focal_length_mm=4.0, sensor=SensorSpec(**base))
 
 
+@pytest.fixture(params=["jit", "numpy"])
+def kernel(request, monkeypatch):
+    """Run a test on the fused Dr.Jit kernel and on the numpy fallback (same physics)."""
+    if request.param == "numpy":
+        monkeypatch.setenv("OCCBENCH_SENSOR_KERNEL", "numpy")
+    elif not K.available():
+        pytest.skip("Dr.Jit's LLVM backend is unavailable: the numpy chain serves")
+    return request.param
+
+
 def flat(sensor: S.Sensor, electrons: float) -> np.ndarray:
     """Radiance that gives ``electrons`` mean e⁻ in every pixel (irradiance made uniform)."""
     return np.full(sensor.shape, electrons / sensor.electrons_per_radiance) / sensor.falloff
 
 
 # ------------------------------------------------------------------------------ photon transfer
-def test_photon_transfer_emva1288():
+def test_photon_transfer_emva1288(kernel):
     """EMVA 1288: flat-field pairs at 14 levels → conversion gain (2 %), read noise (5 %), saturation."""
     spec = small_spec()
     sen = S.Sensor.from_spec(spec)
@@ -62,7 +73,7 @@ def test_photon_transfer_emva1288():
     assert sen.saturation_dn == round(sat_dn)
 
 
-def test_prnu_dsnu_from_stacks():
+def test_prnu_dsnu_from_stacks(kernel):
     """Fixed-pattern noise from frame stacks (temporal part removed): PRNU and DSNU within 10 %."""
     spec = small_spec()
     sen = S.Sensor.from_spec(spec)
@@ -93,7 +104,7 @@ def test_patterns_fixed_per_camera():
     assert not np.array_equal(a.prnu_map, other.prnu_map)
 
 
-def test_radiometric_chain_on_axis():
+def test_radiometric_chain_on_axis(kernel):
     """Mean DN of an on-axis pixel = black + K·QE·L·π/(4N²)·A·t/(hc/λ)."""
     spec = small_spec(read_noise_e=0.0, dark_current_e_per_s=0.0, prnu=0.0, dsnu_e=0.0)
     sen = S.Sensor.from_spec(spec)
@@ -116,7 +127,7 @@ def test_radiometric_chain_on_axis():
     assert img[:5, :5].mean() / (expect - s.black_level_dn) == pytest.approx(cos4, rel=0.03)
 
 
-def test_full_well_clip_and_blooming_along_readout():
+def test_full_well_clip_and_blooming_along_readout(kernel):
     spec = small_spec(blooming=True, read_noise_e=0.0, dsnu_e=0.0, prnu=0.0, dark_current_e_per_s=0.0)
     sen = S.Sensor.from_spec(spec)
     L = np.zeros(sen.shape)
@@ -130,6 +141,69 @@ def test_full_well_clip_and_blooming_along_readout():
     cols = S.Sensor.from_spec(spec.model_copy(update={"sensor": spec.sensor.model_copy(update={"readout": "columns"})}))
     img2 = cols.capture(L, rng(4)).astype(float) - spec.sensor.black_level_dn
     assert img2[80, 95] == sat and img2[79, 96] == 0
+
+
+@pytest.mark.parametrize("mu", [0.05, 0.7, 3.0, 7.5, 9.99, 10.0, 23.0, 140.0, 499.0])
+def test_shot_noise_is_poisson(kernel, mu):
+    """No read noise, DSNU or PRNU, gain 1: a flat field's DN are Poisson(μ) counts, in every
+    regime of the sampler (inversion, PTRS), by a chi-square test of the histogram."""
+    from scipy import stats
+    spec = small_spec(read_noise_e=0.0, dark_current_e_per_s=0.0, prnu=0.0, dsnu_e=0.0,
+                      gain_dn_per_e=1.0, black_level_dn=0, bit_depth=16, full_well_e=60000)
+    sen = S.Sensor.from_spec(spec)
+    g = rng(12, "poisson", mu)
+    x = np.concatenate([sen.capture(flat(sen, mu), g).ravel() for _ in range(4)]).astype(int)
+    n = x.size
+    assert abs(x.mean() - mu) < 5 * math.sqrt(mu / n)
+    assert abs(x.var() / mu - 1) < 6 * math.sqrt(2 / n)
+    # bins of at least 20 expected counts, the tails pooled
+    lo, hi = int(stats.poisson.ppf(1e-4, mu)), int(stats.poisson.isf(1e-4, mu))
+    k = np.arange(lo, hi + 1)
+    expect = n * stats.poisson.pmf(k, mu)
+    expect[0] += n * stats.poisson.cdf(lo - 1, mu)
+    expect[-1] += n * stats.poisson.sf(hi, mu)
+    seen = np.bincount(np.clip(x, lo, hi) - lo, minlength=k.size)
+    edges, acc = [], 0.0                                  # merge bins to >= 20 expected
+    for j, e in enumerate(expect):
+        acc += e
+        if acc >= 20:
+            edges.append(j + 1)
+            acc = 0.0
+    edges[-1] = k.size
+    cuts = [0] + edges
+    E = np.array([expect[a:b].sum() for a, b in zip(cuts[:-1], cuts[1:])])
+    O = np.array([seen[a:b].sum() for a, b in zip(cuts[:-1], cuts[1:])])
+    if E.size > 1:
+        p = stats.chi2.sf(((O - E) ** 2 / E).sum(), E.size - 1)
+        assert p > 1e-4, (mu, p)
+
+
+def test_capture_deterministic_and_independent_of_threads():
+    """The same generator gives the same frame, whatever Dr.Jit's thread count (its draws are
+    keyed by pixel); another generator another frame."""
+    if not K.available():
+        pytest.skip("Dr.Jit's LLVM backend is unavailable")
+    import drjit as dr
+    sen = S.Sensor.from_spec(small_spec(blooming=True))
+    L = flat(sen, 300.0)
+    L[40:44, 50:60] *= 30                                 # saturated: the bloom lines, too
+    a = sen.capture(L, rng(5))
+    n = dr.thread_count()
+    try:
+        dr.set_thread_count(1)
+        b = sen.capture(L, rng(5))
+    finally:
+        dr.set_thread_count(n)
+    assert np.array_equal(a, b) and not np.array_equal(a, sen.capture(L, rng(6)))
+
+
+def test_capture_rejects_bad_radiance(kernel):
+    sen = S.Sensor.from_spec(small_spec())
+    for bad in (np.nan, -1.0, np.inf):
+        L = flat(sen, 10.0)
+        L[3, 4] = bad
+        with pytest.raises(ValueError, match="finite and non-negative"):
+            sen.capture(L, rng(0))
 
 
 # --------------------------------------------------------------------------- rolling shutter

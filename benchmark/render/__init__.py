@@ -93,17 +93,24 @@ class SparseLayer:
 class LedLayers(Mapping):
     """led_id -> (H, W) float32 layer (a mapping; a sparse layer is made dense on each access).
 
-    :meth:`add_weighted` adds ``sum_i w_i(line) * layer_i`` to a frame without making the layers
-    dense: the bilinear upsampling is separable, so the weighted sum of the bounce images is
-    upsampled along the lines (rows for row readout) per LED at the binned width, summed, and
-    upsampled across once for all LEDs."""
+    :meth:`weighted_sum` makes ``sum_i w_i(line) * layer_i`` without making the layers dense:
+    the bilinear upsampling is separable, so the bounce images are upsampled along the lines
+    (rows for row readout) at the binned width once per pose (:meth:`_along_lines`), weighted and
+    summed per line in one batched matrix product per frame, and upsampled across once."""
 
     def __init__(self, layers: dict):
         self._layers = dict(sorted(layers.items()))
+        self._lines: dict = {}          # (axis, f, binned shape) -> (ids, (n_lines, n, m) stack)
+        self._lock = threading.Lock()   # the frames of a pose run in threads
 
     def __getitem__(self, i):
         v = self._layers[i]
         return v.dense() if isinstance(v, SparseLayer) else v
+
+    def __contains__(self, i) -> bool:
+        # (Mapping's default looks the item up, which makes a sparse layer dense: a full-frame
+        # upsampling per LED and frame in compose's membership check)
+        return i in self._layers
 
     def __iter__(self):
         return iter(self._layers)
@@ -115,40 +122,68 @@ class LedLayers(Mapping):
         v = self._layers[i]
         return tuple(v.shape)
 
-    def add_weighted(self, out: np.ndarray, weights: dict, axis: int) -> None:
-        """``out += sum_i weights[i][:, None] * layer_i`` (``axis=0``, one weight per row) or
-        ``weights[i][None, :]`` (``axis=1``, per column), in place, float32."""
+    def _along_lines(self, axis: int, key: tuple) -> tuple[list, np.ndarray]:
+        """The binned bounce images of every sparse layer with ``key = (f, binned shape)``,
+        upsampled along the lines only: ``(ids, stack)`` with ``stack[l, k]`` line l of layer
+        ``ids[k]`` at the binned resolution across ((H, n, w/f) for rows, (W, n, h/f) for
+        columns).  Built once per pose (~1 ms per layer), so that a frame is one matrix product."""
         import cv2
-        H, W = out.shape
-        acc, f = None, None
+        with self._lock:
+            hit = self._lines.get((axis, *key))
+            if hit is None:
+                f, (h, wd) = key
+                ids = [i for i, v in self._layers.items()
+                       if isinstance(v, SparseLayer) and (v.f, v.bounce.shape) == key]
+                H, W = self._layers[ids[0]].shape
+                if axis == 0:
+                    parts = [cv2.resize(self._layers[i].bounce, (wd, h * f),
+                                        interpolation=cv2.INTER_LINEAR)[:H] for i in ids]
+                else:
+                    parts = [cv2.resize(self._layers[i].bounce, (wd * f, h),
+                                        interpolation=cv2.INTER_LINEAR)[:, :W].T for i in ids]
+                hit = self._lines[(axis, *key)] = (ids, np.ascontiguousarray(np.stack(parts, axis=1)))
+        return hit
+
+    def weighted_sum(self, weights: dict, axis: int, shape: tuple[int, int]) -> np.ndarray:
+        """A new (H, W) float32 frame ``sum_i weights[i][:, None] * layer_i`` (``axis=0``, one
+        weight per row) or ``weights[i][None, :]`` (``axis=1``, one per column)."""
+        import cv2
+        H, W = shape
+        out = None
+        groups: dict = {}
+        for i in weights:
+            v = self._layers[i]
+            if isinstance(v, SparseLayer) and v.f > 1:
+                groups.setdefault((v.f, v.bounce.shape), []).append(i)
+        for key, members in groups.items():
+            ids, stack = self._along_lines(axis, key)
+            wm = np.zeros((stack.shape[0], 1, len(ids)), dtype=np.float32)
+            for k, i in enumerate(ids):
+                if i in weights:
+                    wm[:, 0, k] = weights[i]
+            acc = np.matmul(wm, stack)[:, 0, :]             # per line: sum_k w_k * line of k
+            f = key[0]
+            if axis == 0:
+                up = cv2.resize(acc, (acc.shape[1] * f, H), interpolation=cv2.INTER_LINEAR)
+            else:
+                up = cv2.resize(np.ascontiguousarray(acc.T), (W, acc.shape[0] * f),
+                                interpolation=cv2.INTER_LINEAR)
+            if up.shape != (H, W):
+                up = np.ascontiguousarray(up[:H, :W])
+            out = up if out is None else np.add(out, up, out=out)
+        if out is None:
+            out = np.zeros((H, W), dtype=np.float32)
         for i, w in weights.items():
             v = self._layers[i]
             w = np.asarray(w, dtype=np.float32)
             if not isinstance(v, SparseLayer) or v.f == 1:
-                d = self[i] if not isinstance(v, SparseLayer) else None
-                if d is None:
-                    d = v.bounce[:H, :W]
+                d = v.bounce[:H, :W] if isinstance(v, SparseLayer) else self[i]
                 out += d * (w[:, None] if axis == 0 else w[None, :])
-            else:
-                h, wd = v.bounce.shape
-                f = v.f
-                if axis == 0:   # upsample along the rows only, at the binned width
-                    part = cv2.resize(v.bounce, (wd, h * f), interpolation=cv2.INTER_LINEAR)[:H]
-                    part *= w[:, None]
-                else:
-                    part = cv2.resize(v.bounce, (wd * f, h), interpolation=cv2.INTER_LINEAR)[:, :W]
-                    part *= w[None, :]
-                acc = part if acc is None else np.add(acc, part, out=acc)
             if isinstance(v, SparseLayer):
                 for x0, y0, t in v.tiles:
                     ww = w[y0:y0 + t.shape[0], None] if axis == 0 else w[None, x0:x0 + t.shape[1]]
                     out[y0:y0 + t.shape[0], x0:x0 + t.shape[1]] += t * ww
-        if acc is not None:
-            if axis == 0:
-                up = cv2.resize(acc, (acc.shape[1] * f, H), interpolation=cv2.INTER_LINEAR)[:, :W]
-            else:
-                up = cv2.resize(acc, (W, acc.shape[0] * f), interpolation=cv2.INTER_LINEAR)[:H]
-            out += up
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,6 +192,7 @@ class PoseLayers:
     ambient: np.ndarray          # (H, W) float32 radiance, W m^-2 sr^-1 (zeros if no ambient light)
     leds: Mapping                # led_id -> (H, W) float32 radiance of that LED alone incl. bounce
     #                              (a dict, or a :class:`LedLayers` of sparse split-render layers)
+    has_ambient: bool = True     # False: ``ambient`` is all zeros (compose skips adding it)
 
     def compose(self, weights: dict[int, float] | None = None, ambient: float = 1.0) -> np.ndarray:
         """``ambient * ambient_layer + sum_i weights[i] * led_layer_i`` (all LEDs at 1 by default)."""
@@ -347,12 +383,14 @@ def render_pose(scene: Scene, camera: Camera, pose: Pose, *, spp: int | None = N
             _advance(progress)
     from .builder import AMBIENT_KEY
     ambient = layers.pop(AMBIENT_KEY, None)
+    has_ambient = ambient is not None
     if ambient is None:
         ambient = np.zeros((H, W), dtype=np.float32)
     elif isinstance(ambient, SparseLayer):
         ambient = ambient.dense()
     leds = {int(k.split("_")[1]): v for k, v in layers.items()}
-    return PoseLayers(pose_id=pose.pose_id, ambient=ambient, leds=LedLayers(leds))
+    return PoseLayers(pose_id=pose.pose_id, ambient=ambient, leds=LedLayers(leds),
+                      has_ambient=has_ambient)
 
 
 def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
