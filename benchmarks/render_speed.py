@@ -13,8 +13,8 @@ Rows (issue 7):
   into a temporary folder, in this process, from a cold renderer: scene build, kernel compiles,
   rendering, composition, sensor noise, PNG encoding, writes) of every frame of the poses, split
   into time inside Mitsuba and outside, and the stages outside (thread-seconds: the frames of a
-  pose run in threads, so the stages can sum to more than their wall time); ``--no-pipeline``
-  skips it.
+  pose run in threads, so the stages can sum to more than their wall time; the writes run in a
+  writer thread while the next pose renders); ``--no-pipeline`` skips it.
 ``--quality`` adds, for the first pose: LED centroids of the split layers against a
 ``--ref-spp`` (4096) plain path-traced crop around each LED, and the split frame's background
 radiance against the naive frame (global mean, and per 16 x 16 block outside the LEDs).
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
                  ("    compose (thread-s)", st_p["compose_s"]),
                  ("    noise (thread-s)", st_p["noise_s"]),
                  ("    encode png (thread-s)", st_p["encode_s"]),
-                 ("    write (wall)", st_p["write_s"])]
+                 ("    write (writer thread)", st_p["write_s"])]
         share = {len(rows) - 5: (t_pipe - mits) / t_pipe, len(rows) - 6: mits / t_pipe}
     print(f"\n{'what':<60} {'wall s':>9} {'x naive':>8} {'share':>7}")
     for k, (name, v) in enumerate(rows):

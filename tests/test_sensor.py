@@ -261,6 +261,30 @@ def test_compose_only_active_leds_and_ambient():
     assert np.allclose(img, 0.25 + 1 + 100)
 
 
+@pytest.mark.parametrize("readout", ["rows", "columns"])
+@pytest.mark.parametrize("has_ambient", [True, False])
+def test_compose_of_sparse_layers_equals_dense(readout, has_ambient):
+    """Split-render layers (binned bounce + direct tiles) compose to the frame of their dense
+    layers, per-line weights and all, without being made dense."""
+    from benchmark.render import LedLayers, PoseLayers, SparseLayer
+    sc = ci_scene(readout=readout, row_time_s=2e-5, exposure_s=1e-5)
+    cam = Camera.from_spec(sc.camera)
+    H, W, f = cam.height, cam.width, 8
+    g = np.random.default_rng(3)
+    sparse = {i: SparseLayer(g.random((-(-H // f), -(-W // f)), dtype=np.float32), f, (H, W),
+                             [(5 + 40 * i, 7 + 30 * i, g.random((12, 9), dtype=np.float32))])
+              for i in range(sc.leds.n)}
+    ambient = (g.random((H, W), dtype=np.float32) if has_ambient
+               else np.zeros((H, W), np.float32))
+    lay = PoseLayers(0, ambient, LedLayers(sparse), has_ambient=has_ambient)
+    dense = {"ambient": ambient, "leds": {i: v.dense() for i, v in sparse.items()}}
+    active = sc.leds.order[:5]
+    a = S.compose(lay, active, sc, rng=rng(8))
+    b = S.compose(dense, active, sc, rng=rng(8))
+    assert a.dtype == np.float32 and a.shape == (H, W)
+    assert np.allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
 # ------------------------------------------------------------------------- ISP, files, seeds
 def test_encode_decode_roundtrip_and_determinism():
     sc = ci_scene()

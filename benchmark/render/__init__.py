@@ -103,6 +103,12 @@ class LedLayers(Mapping):
         self._lines: dict = {}          # (axis, f, binned shape) -> (ids, (n_lines, n, m) stack)
         self._lock = threading.Lock()   # the frames of a pose run in threads
 
+    def __getstate__(self):            # (picklable: the cache and its lock are rebuilt)
+        return {"_layers": self._layers}
+
+    def __setstate__(self, state):
+        self.__init__(state["_layers"])
+
     def __getitem__(self, i):
         v = self._layers[i]
         return v.dense() if isinstance(v, SparseLayer) else v
@@ -165,8 +171,8 @@ class LedLayers(Mapping):
             f = key[0]
             if axis == 0:
                 up = cv2.resize(acc, (acc.shape[1] * f, H), interpolation=cv2.INTER_LINEAR)
-            else:
-                up = cv2.resize(np.ascontiguousarray(acc.T), (W, acc.shape[0] * f),
+            else:               # (acc is (W, h/f): lines first)
+                up = cv2.resize(np.ascontiguousarray(acc.T), (W, acc.shape[1] * f),
                                 interpolation=cv2.INTER_LINEAR)
             if up.shape != (H, W):
                 up = np.ascontiguousarray(up[:H, :W])
