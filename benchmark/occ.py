@@ -173,6 +173,7 @@ class FrequencyDecode:
 
 
 POLY_DEGREE = 2   # the slowly varying lit level across a blob (bright core, dim rim): a baseline
+N_BASE = POLY_DEGREE + 1
 
 
 def _design(t: np.ndarray, x: np.ndarray, freqs: np.ndarray, harmonics: int) -> np.ndarray:
@@ -184,9 +185,6 @@ def _design(t: np.ndarray, x: np.ndarray, freqs: np.ndarray, harmonics: int) -> 
     for h in range(1, harmonics + 1):
         cols += [np.cos(h * ph), np.sin(h * ph)]
     return np.stack(cols, axis=2)
-
-
-N_BASE = POLY_DEGREE + 1
 
 
 def _fit(t, x, y, w, f, harmonics):
@@ -251,10 +249,7 @@ def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_
         return bad
     # the reference: the baseline alone (how a blob's lit level drifts from rim to core is not
     # the modulation's doing)
-    B = np.polynomial.legendre.legvander(x, POLY_DEGREE)
-    sw = np.sqrt(w)
-    cb, *_ = np.linalg.lstsq(B * sw[:, None], y * sw, rcond=None)
-    rss0 = float(np.sum(w * (y - B @ cb) ** 2))
+    rss0 = _fit(t, x, y, w, 0.0, 0)[0]
     if rss0 <= 1e-12 * max(1.0, float(np.sum(w * y * y))):
         return bad
     span = (s[-1] - s[0] + 1) * line_time_s
