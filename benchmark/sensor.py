@@ -547,15 +547,17 @@ PNG_DEFLATE_LEVEL = 1
 
 def png_bytes(img: np.ndarray) -> bytes:
     """A (H, W) grey or (H, W, 3) RGB uint8/uint16 image as a PNG file: no row filter, one IDAT
-    chunk compressed by libdeflate (``imagecodecs``) at level :data:`PNG_DEFLATE_LEVEL`.
+    chunk compressed by Intel's ISA-L (``isal``) at level :data:`PNG_DEFLATE_LEVEL`.
 
-    Why not OpenCV's encoder (zlib level 1, no filter): on a noisy 12.8 MP 16-bit frame libdeflate
-    level 1 takes half the time and makes a 10 % smaller file (measured: 0.12 s and 3.9 MB against
-    0.25 s and 4.3 MB), and releases the GIL, so the frames of a pose encode in parallel threads.
-    (Row filters do not pay on sensor noise.)  Deterministic: same pixels, same bytes."""
+    Why ISA-L: on a noisy 12.8 MP 16-bit frame its level 1 is the fastest deflate at a near-best
+    size (measured: ISA-L 54 ms, 4.4 MB; libdeflate level 1 84 ms, 3.9 MB; zlib level 1, as
+    OpenCV writes PNGs, 168 ms, 4.3 MB; zlib-ng level 1 72 ms, 7.7 MB).  It holds the GIL, but a
+    frame's other stages (composition, the noise kernel) release it, so the frames of a pose still
+    overlap in threads.  (Row filters do not pay on sensor noise.)  Deterministic: same pixels,
+    same bytes."""
     import zlib
 
-    import imagecodecs
+    from isal import isal_zlib
 
     img = np.asarray(img)
     if img.dtype not in (np.uint8, np.uint16) or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
@@ -565,7 +567,7 @@ def png_bytes(img: np.ndarray) -> bytes:
     raw = np.empty((H, 1 + row.shape[1] * img.itemsize), dtype=np.uint8)
     raw[:, 0] = 0                                   # filter type 0 (none) on every row
     raw[:, 1:].view(">u2" if img.itemsize == 2 else np.uint8)[:] = row   # PNG is big-endian
-    idat = imagecodecs.deflate_encode(raw, level=PNG_DEFLATE_LEVEL)     # zlib stream
+    idat = isal_zlib.compress(raw, PNG_DEFLATE_LEVEL)              # zlib stream
 
     def chunk(kind: bytes, data: bytes) -> bytes:
         return (len(data).to_bytes(4, "big") + kind + data
