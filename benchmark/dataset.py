@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import logging
 import os
 import re
 import tempfile
@@ -27,6 +28,13 @@ from .geometry import LedMap
 from .scene import Scene, SceneError, scene_from_dict
 
 FORMAT = "occbench/dataset-v1"
+log = logging.getLogger("occbench")
+
+# The modules whose code decides a dataset's bytes (the evaluator, the report and the solvers do
+# not): a change to any of them makes a dataset's frames the work of another renderer.
+PRODUCER_MODULES = ("camera", "dataset", "geometry", "occ", "occluders", "pipeline", "scene",
+                    "sensor", "sensor_kernel", "textures", "render")
+PRODUCER_LIBRARIES = ("mitsuba", "drjit", "numpy", "opencv-python-headless", "isal")
 MANIFEST = "manifest.json"
 
 
@@ -40,6 +48,50 @@ def package_version() -> str:
         return version("occbench")
     except Exception:  # noqa: BLE001 - running from a source tree that is not installed
         return "0+unknown"
+
+
+_producer: dict | None = None
+
+
+def producer() -> dict:
+    """What makes a dataset's files: a sha256 of the source of :data:`PRODUCER_MODULES`, the
+    versions of :data:`PRODUCER_LIBRARIES` and the noise chain in use (the fused kernel and the
+    numpy chain draw different, equally valid noise).  Recorded in the manifest; a dataset is
+    resumed only by the producer that began it, so that no dataset mixes frames of two."""
+    global _producer
+    if _producer is None:
+        from importlib.metadata import PackageNotFoundError, version
+
+        from . import sensor_kernel
+        here = Path(__file__).resolve().parent
+        h = hashlib.sha256()
+        for name in PRODUCER_MODULES:
+            q = here / name
+            for f in sorted(q.rglob("*.py")) if q.is_dir() else [q.with_suffix(".py")]:
+                h.update(f.relative_to(here).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        libs = {}
+        for lib in PRODUCER_LIBRARIES:
+            try:
+                libs[lib] = version(lib)
+            except PackageNotFoundError:
+                libs[lib] = None
+        _producer = {"occbench": package_version(), "code_sha256": h.hexdigest(), "libraries": libs,
+                     "noise": "drjit-llvm" if sensor_kernel.available() else "numpy"}
+    return dict(_producer)
+
+
+def producer_change(old: Any, new: dict) -> str:
+    """How producer ``old`` (a manifest's) differs from ``new``, in a few words; '' if it does not."""
+    if not isinstance(old, dict):
+        return "a producer it does not record"
+    diffs = []
+    if old.get("code_sha256") != new["code_sha256"]:
+        diffs.append(f"occbench code {str(old.get('code_sha256'))[:8]} -> {new['code_sha256'][:8]}")
+    o_libs = old.get("libraries") if isinstance(old.get("libraries"), dict) else {}
+    diffs += [f"{k} {o_libs.get(k)} -> {v}" for k, v in new["libraries"].items() if o_libs.get(k) != v]
+    if old.get("noise") != new["noise"]:
+        diffs.append(f"noise {old.get('noise')} -> {new['noise']}")
+    return ", ".join(diffs)
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -170,7 +222,8 @@ class DatasetWriter:
         self.scene = scene
         self.scene_dict = scene.to_dict()
         self.manifest: dict[str, Any] = {
-            "format": FORMAT, "package_version": package_version(), "scene": self.scene_dict,
+            "format": FORMAT, "package_version": package_version(), "producer": producer(),
+            "scene": self.scene_dict,
             "scene_sha256": sha256_bytes(json.dumps(self.scene_dict, sort_keys=True).encode()),
             "status": "partial", "files": {}, "meta": {},
         }
@@ -193,6 +246,11 @@ class DatasetWriter:
                 name = old.get("scene", {}).get("name") if isinstance(old.get("scene"), dict) else None
                 raise DatasetError(f"{self.root}: holds a dataset of a different scene "
                                    f"({name!r}); choose another --out folder or delete it")
+            change = producer_change(old.get("producer"), self.manifest["producer"])
+            if resume and change and old.get("files"):
+                log.warning("%s: rendered by another producer (%s); rendering it afresh, so that "
+                            "it does not mix the frames of two", self.root, change)
+                resume = False
             if resume:
                 files, meta = old.get("files", {}), old.get("meta", {})
                 self.manifest["files"] = dict(files) if isinstance(files, dict) else {}

@@ -180,8 +180,8 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
                 _stage_stats[k] += v
         return data
 
-    # numpy, cv2, the noise kernel (Dr.Jit) and the PNG compression (libdeflate) release the
-    # GIL: the frames of a pose run in threads
+    # numpy, cv2 and the noise kernel (Dr.Jit) release the GIL (the PNG deflate does not): the
+    # frames of a pose run in threads
     n = max(1, min(len(frames), apply_drjit_threads() or os.cpu_count() or 1))
     if n == 1:
         out = {fr.image: frame(fr) for fr in frames}

@@ -34,6 +34,27 @@ def test_writer_records_hashes_and_detects_tampering(tmp_path):
     assert not w2.done("images/frame_000000.png")     # same size, altered: rehash catches it
 
 
+def test_writer_resumes_only_what_the_same_producer_began(tmp_path, monkeypatch, caplog):
+    import benchmark.dataset as DS
+    scene = load_scene("scenes/ci-small.yaml")
+    w = DatasetWriter(tmp_path / "ds", scene)
+    w.write("images/frame_000000.png", b"abc")
+    w.commit("complete")
+    assert DatasetWriter(tmp_path / "ds", scene).done("images/frame_000000.png")
+    # the same dataset met by other rendering code: its frames are not taken as done
+    other = DS.producer()
+    other["code_sha256"] = "0" * 64
+    other["libraries"] = {**other["libraries"], "mitsuba": "0.0.1"}
+    monkeypatch.setattr(DS, "_producer", other)
+    with caplog.at_level("WARNING", logger="occbench"):
+        w3 = DatasetWriter(tmp_path / "ds", scene)
+    assert not w3.done("images/frame_000000.png")
+    assert "another producer" in caplog.text and "mitsuba 0.0.1" not in caplog.text
+    assert "-> 0.0.1" in caplog.text and "-> 00000000" in caplog.text
+    w3.commit("complete")
+    assert json.loads((tmp_path / "ds/manifest.json").read_text())["producer"] == other
+
+
 def test_writer_refuses_a_different_scene(tmp_path):
     a = load_scene("scenes/ci-small.yaml")
     b = load_scene("scenes/paper-sim.yaml")
