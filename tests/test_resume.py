@@ -2,6 +2,7 @@
 no partial file is ever visible under a dataset name; stale temporaries are ignored and cleaned."""
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -46,10 +47,11 @@ def test_sigkill_at_random_moments_then_resume_equals_a_clean_run(clean, tmp_pat
     root = tmp_path / "ds"
     g = np.random.default_rng(20261212)
     kills = 0
-    for attempt in range(4):
+    for attempt in range(12):          # until 3 kills; a run that finishes first starts over
         p = subprocess.Popen(render_cmd(root), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(g.uniform(0.35, 0.95) * duration)
-        if p.poll() is None:
+        killed = p.poll() is None
+        if killed:
             p.send_signal(signal.SIGKILL)
             kills += 1
         p.wait()
@@ -60,7 +62,11 @@ def test_sigkill_at_random_moments_then_resume_equals_a_clean_run(clean, tmp_pat
                 json.loads(data)
             else:
                 assert data == ref[rel], f"partial or wrong file visible after a kill: {rel}"
-    assert kills >= 2, "the kills all came too late to test anything; the render got faster?"
+        if kills == 3:
+            break
+        if not killed:
+            shutil.rmtree(root)
+    assert kills == 3, "the kills all came too late to test anything; the render got faster?"
     r = subprocess.run(render_cmd(root), capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (root / "manifest.json").read_bytes() == (ref_root / "manifest.json").read_bytes()
