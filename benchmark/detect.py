@@ -3,9 +3,14 @@
 Pipeline (:func:`detect`):
 
 1. **Background and threshold.**  The image (grey; colour is converted with Rec. 601 weights) minus
-   its black level; the background level and noise σ from the median and the MAD.  A pixel is "lit"
-   above ``T = background + max(6 σ, 8 % of (peak − background))``; a blob must also reach
-   ``background + 1.5 (T − background)`` somewhere (noise that just crosses T does not).
+   its black level.  A raw frame (linear DN, anything but 8-bit): the background level and noise σ
+   from the median and the MAD; a pixel is "lit" above ``T = background + max(6 σ, 8 % of (peak −
+   background))``; a blob must also reach ``background + 1.5 (T − background)`` somewhere (noise
+   that just crosses T does not).  A photo (8-bit: JPEG, a tone curve that amplifies the noise
+   of dark areas many times, sharpening, a room around the bulbs, perhaps a window):
+   :func:`photo_background` smooths it lightly and maps its background and noise block by block
+   (bulbs are not background; a window is), and the same rule holds with the local background and
+   σ; a blob must also stand out of its own surroundings.
 2. **Connected components** (OpenCV, 8-connected) and **stripe merging**: a rolling shutter cuts a
    modulated LED into bands, so pieces whose extents overlap across the stripes and whose gap along
    them is shorter than the disk itself (and than the longest dark stripe the LED map's lowest
@@ -18,8 +23,17 @@ Pipeline (:func:`detect`):
    stripes), fitted by least squares to the background-subtracted pixels.  The per-line gains take
    whatever the modulation did to each line, so the centre comes from the shape of the lit disk,
    not from the stripe-weighted intensity; saturated pixels count only as "at least saturation".
-   When the blob has no stripes, the centroid is the background-subtracted intensity-weighted one
-   (over the blob dilated by two pixels, so that the anti-aliased rim counts).
+   A blob of ``EDGE_MIN_RADIUS`` or more in a photo, or clipped, or glowing (lit ``HALO_MIN``
+   beyond its disk) is fitted on bands around its edge, narrowing pass by pass, from the lit disk
+   without its glow (:func:`_disk_mask`), each line a step (a gain and a base level of its own):
+   a bright bulb's glow and core, striped like it, then leave the centre alone, only the edge
+   places it; a mostly clipped one is decoded from its glow's stripes (:func:`_halo_profile`).
+   Otherwise, when the blob has no stripes, the centroid is the background-subtracted
+   intensity-weighted one (over the blob dilated by two pixels, so that the anti-aliased rim
+   counts).  Saturation: a raw frame's given level (or its visibly clipped top value); a photo's
+   is found from its lit pixels (:func:`clip_level`: white balance and JPEG put a colour photo's
+   clipped grey below 255 and spread it), and the last ``SAT_MARGIN`` below it counts as
+   clipped too.
 5. **Ids.**  ``oracle``: each blob to the nearest expected (projected ground-truth) centre within a
    gate, one blob per LED (Hungarian assignment), the rest −1.  ``decoded``: the per-line gains are
    the blob's line profile; :func:`benchmark.occ.decode_frequency` (or ``decode_ook``) turns it into an
@@ -27,9 +41,9 @@ Pipeline (:func:`detect`):
 
 **Speed** (a 12.8 MP frame in well under 0.1 s; :func:`detect_reference` is the same pipeline done
 the straightforward way, the yardstick of ``benchmarks/bench_detect.py`` and the tests).  On a big
-mono frame (≥ ``ROI_MIN_PIXELS``) the image is never converted as a whole: the background and noise
-come from a sparse grid of ``BG_SAMPLES`` pixels (a histogram for integer images), the lit and
-bright pixels are reduced to 8 × 8 blocks (one compare and a 64-bit "any" per block), the block
+mono raw frame (≥ ``ROI_MIN_PIXELS``) the image is never converted as a whole: the background and
+noise come from a sparse grid of ``BG_SAMPLES`` pixels (a histogram for integer images), the lit
+and bright pixels are reduced to 8 × 8 blocks (one compare and a 64-bit "any" per block), the block
 components that could interact in step 2 (within keeping or merging reach, with room to spare) are
 grouped, and steps 1–4 run exactly as above inside each group's region, on that group's pixels
 only.  The disk fit's forward-difference Jacobian evaluates all its perturbed parameter vectors in
@@ -64,6 +78,19 @@ ROI_MIN_PIXELS = 2_000_000   # mono frames this big are segmented in regions of 
 ROI_FACTOR = 8               # block size of the candidate search (block-max view)
 MAX_ROI_COMPONENTS = 1500    # a busier block view: the whole frame is segmented instead
 BG_SAMPLES = 2.5e5           # background and noise from about this many pixels (regions path)
+CLIP_MIN_PIXELS = 30         # an 8-bit photo's clipped plateau: at least this many pixels in its bin
+CLIP_SPIKE = 5.0             # ... and this many times the pixels of the bins a little below it
+SAT_MARGIN = 0.06            # within this fraction of the clipped level (above black): clipped
+EDGE_MIN_RADIUS = 10.0       # blobs this big (px, smaller semi-axis) are fitted on edge bands
+EDGE_BANDS = (8.0, 3.0)      # half-widths (px) of the bands around the ellipse, pass by pass
+DISK_LEVEL = 0.6             # a line's disk: its pixels above this fraction of its brightest
+HALO = (1.5, 6.0)            # px outside a clipped bulb's edge: the glow its profile comes from
+HALO_LINES = 0.7             # ... when this fraction of its lines or more are clipped
+HALO_MIN = 0.1               # a blob lit this much (fraction) beyond its disk has a glow
+PHOTO_BLUR = 1.0             # σ (px) of the smoothing a photo is segmented on
+BG_BLOCK = 64                # px: a photo's background map, block by block (a 20th of the
+                             # photo's smaller side where that is more)
+BG_SPAN = 5                  # blocks: a bulb narrower than half of this many is not background
 
 
 @dataclass
@@ -116,6 +143,114 @@ def background_noise(img: np.ndarray, max_samples: float = 2e6, offset: float = 
     return med, sigma
 
 
+def diff_sigma(img: np.ndarray, lag: int = 4) -> float:
+    """Noise σ from differences of pixels ``lag`` apart along rows (1.4826·MAD/√2), from about
+    ``BG_SAMPLES`` of them (rows spread evenly): blind to smooth backgrounds (a room, a gradient)
+    that inflate a plain MAD, and with the lag beyond the reach of smoothing and sharpening, which
+    correlate neighbours."""
+    if img.shape[1] <= lag:
+        return 0.0
+    step = max(1, int(img.size // BG_SAMPLES))
+    d = (img[::step, lag:] - img[::step, :-lag]).ravel().astype(np.float64)
+    if not d.size:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2.0))
+
+
+def _block_rows(n: int, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """Blocks of ``block`` (or n) lines spread evenly over 0 … n − 1, the first starting at 0, the
+    last ending at n − 1 (neighbours may overlap a little): (centres, every fourth line of each
+    block, (blocks, lines))."""
+    B = max(1, min(block, n))
+    starts = np.round(np.linspace(0, n - B, max(1, round(n / B)))).astype(np.int64)
+    return starts + 0.5 * (B - 1), starts[:, None] + np.arange(0, B, 4)[None, :]
+
+
+def _gather_blocks(a: np.ndarray, by: np.ndarray, bx: np.ndarray) -> np.ndarray:
+    """(blocks down, blocks across, samples) of ``a`` at the lines of :func:`_block_rows`."""
+    g = a[np.ix_(by.ravel(), bx.ravel())]
+    return g.reshape(by.shape[0], by.shape[1], bx.shape[0], bx.shape[1]).transpose(0, 2, 1, 3).reshape(
+        by.shape[0], bx.shape[0], -1)
+
+
+def _interp_blocks(grid: np.ndarray, centres: np.ndarray, at: np.ndarray, axis: int) -> np.ndarray:
+    """``grid`` (values at block ``centres`` along ``axis``) at positions ``at``: linear between
+    centres and beyond the outermost ones (extrapolated), constant for a single block."""
+    if len(centres) < 2:
+        return np.repeat(np.take(grid, [0], axis=axis), len(at), axis=axis)
+    i = np.clip(np.searchsorted(centres, at) - 1, 0, len(centres) - 2)
+    t = ((at - centres[i]) / (centres[i + 1] - centres[i])).astype(grid.dtype)
+    lo, hi = np.take(grid, i, axis=axis), np.take(grid, i + 1, axis=axis)
+    shape = [1] * grid.ndim
+    shape[axis] = len(at)
+    return lo + t.reshape(shape) * (hi - lo)
+
+
+def _smooth_maps(grids: np.ndarray, cy: np.ndarray, cx: np.ndarray, H: int, W: int) -> np.ndarray:
+    """(H, W, k) maps from (ny, nx, k) block values (:func:`_interp_blocks` both ways), made at a
+    quarter of the size and enlarged bilinearly: maps this smooth lose nothing by it."""
+    h4, w4 = -(-H // 4), -(-W // 4)
+    # the positions OpenCV's resize takes the small map's pixels to be at
+    ay = (np.arange(h4) + 0.5) * (H / h4) - 0.5
+    ax = (np.arange(w4) + 0.5) * (W / w4) - 0.5
+    small = _interp_blocks(_interp_blocks(grids.astype(np.float32), cy, ay, 0), cx, ax, 1)
+    big = cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR)
+    return big.reshape(H, W, -1)
+
+
+def photo_background(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """A photo (grey, float32) prepared for segmentation: (smoothed minus background, background
+    map, noise σ map of the smoothed image, noise σ of the pixels).
+
+    Gamma, sharpening and JPEG amplify a photo's noise at the pixel scale, far more than at a
+    bulb's: smoothing by ``PHOTO_BLUR`` lifts a dim bulb well clear of it.  A room's light varies
+    across the frame, and gamma makes its dark corners many times noisier than the rest, so both
+    are maps, from blocks (``BG_BLOCK``): the background from their medians (a block that stands
+    out of the ``BG_SPAN`` × ``BG_SPAN`` blocks around it and of its nearest ones is a bulb, and
+    takes the median around it instead), the noise from their :func:`diff_sigma` (median of the
+    3 × 3 around each), both interpolated between block centres; and the background no lower than
+    the photo opened by a square of half the span, which keeps a window's sharp edges (bright
+    things wider than that are background, narrower ones are not)."""
+    from scipy.ndimage import median_filter
+
+    sm = cv2.GaussianBlur(gray, (0, 0), PHOTO_BLUR)
+    H, W = sm.shape
+    # bulbs' sizes in pixels grow with the photo's
+    B = max(BG_BLOCK, min(H, W) // 20)
+    # the noise from differences 4 px apart along rows (see diff_sigma), block by block; a photo
+    # too narrow for that has its pixels' spread instead
+    lag = 4
+    diff = np.empty_like(sm)
+    if W > 2 * lag:
+        diff[:, :W - lag] = sm[:, lag:] - sm[:, :W - lag]
+        diff[:, W - lag:] = diff[:, W - 2 * lag:W - lag]
+    else:
+        diff[...] = math.sqrt(2.0) * (sm - np.median(sm))
+    cy, by = _block_rows(H, B)
+    cx, bx = _block_rows(W, B)
+    level = np.median(_gather_blocks(sm, by, bx), axis=2)
+    d = _gather_blocks(diff, by, bx)
+    dev = np.abs(d - np.median(d, axis=2, keepdims=True))
+    noise = median_filter(1.4826 / math.sqrt(2.0) * np.median(dev, axis=2), size=3, mode="nearest")
+    # a block that stands out, by more than a detection threshold, of the blocks around it and of
+    # its nearest ones is lit (a big bulb), not background; the others keep their own level, so
+    # that the map follows the room's light where a median filter would flatten its highlights
+    around = median_filter(level, size=BG_SPAN, mode="nearest")
+    near = median_filter(level, size=3, mode="nearest")
+    tau = K_SIGMA * noise
+    level = np.where((level > around + tau) & (level > near + tau), around, level)
+    both = _smooth_maps(np.stack([level, noise], axis=2), cy, cx, H, W)
+    # a window or a sunlit wall ends in an edge that no smooth map follows: where the photo,
+    # opened by a square of half the span (bright things narrower than that erased, wider ones
+    # kept as they are; a square's erosion and dilation are a row pass and a column pass each),
+    # stands above the map, that is the background
+    k = BG_SPAN * B // 2 | 1
+    row, col = np.ones((1, k), np.uint8), np.ones((k, 1), np.uint8)
+    opened = cv2.dilate(cv2.dilate(cv2.erode(cv2.erode(sm, row), col), row), col)
+    bgmap = np.maximum(both[..., 0], opened)
+    return sm - bgmap, bgmap, np.maximum(both[..., 1], 0.0), diff_sigma(gray)
+
+
 def _hist(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     h = np.bincount(q)
     vals = np.nonzero(h)[0]
@@ -134,8 +269,8 @@ def _weighted_median(x: np.ndarray, counts: np.ndarray) -> float:
 
 
 def _default_saturation(img: np.ndarray, top: float | None = None) -> float | None:
-    if img.dtype == np.uint8:
-        return 255.0
+    """The clipping level of a raw frame (one channel, ≥ 16-bit or float), or None; 8-bit images
+    are photos, whose clipping :func:`clip_level` finds."""
     if top is None:
         top = float(img.max()) if img.size else 0.0
     if top <= 0:
@@ -146,6 +281,28 @@ def _default_saturation(img: np.ndarray, top: float | None = None) -> float | No
         return None
     n_top = int(np.count_nonzero(img == top))
     return top if n_top >= 3 else None
+
+
+def clip_level(values: np.ndarray, full_scale: float = 255.0) -> float | None:
+    """The grey level at which a photo's lit pixels (``values``, DN) are clipped, or None.
+
+    A clipped area is flat: its pixels pile up in one or two bins of the histogram (one 8-bit step
+    wide), spread a little by JPEG, whereas an unclipped bulb's brightest pixels spread out.  In a
+    white-balanced colour photo that pile sits below full scale (the grey of a pixel whose channels
+    clipped and were then scaled), so it is looked for in the top quarter of the grey range above
+    ``0.75 · full_scale``: the fullest bin there, with at least ``CLIP_MIN_PIXELS`` and
+    ``CLIP_SPIKE`` times as many as the bins 8 to 24 steps below it hold (median).
+    """
+    q = full_scale / 255.0
+    k = np.clip(np.round(np.asarray(values, dtype=np.float64).ravel() / q), 0, 255).astype(np.int64)
+    h = np.bincount(k, minlength=256)
+    lo = int(0.75 * 255)
+    m = lo + int(np.argmax(h[lo:]))
+    below = h[max(m - 24, 0):max(m - 8, 1)]
+    ref = float(np.median(below)) if below.size else 0.0
+    if h[m] >= CLIP_MIN_PIXELS and h[m] >= CLIP_SPIKE * max(ref, 1.0):
+        return m * q
+    return None
 
 
 # ----------------------------------------------------------------------------- segmentation
@@ -301,13 +458,18 @@ _EPS_2POINT = float(np.finfo(float).eps) ** 0.5
 
 
 def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: tuple,
-             aspect: float, band_mask: np.ndarray | None = None, batched: bool = True) -> DiskFit:
+             aspect: float, band_mask: np.ndarray | None = None, batched: bool = True,
+             offsets: bool = False, tol: float = 1e-7) -> DiskFit:
     """Fit the lit-disk model (ellipse × per-line gain) to a background-subtracted bbox image.
 
     ``axis`` 0: lines are rows (stripes across rows); 1: lines are columns.  ``init`` is
     (u, v, a, b, phi) in bbox pixels.  Returns bbox-local results.  ``batched``: the Jacobian's
     forward differences evaluated in one vectorised batch (else by scipy, one vector at a time;
-    the same steps, the same result, several times slower).
+    the same steps, the same result, several times slower).  ``offsets``: each line also has its
+    own base level (the model is a step per line: the glow around a bright bulb, striped like the
+    bulb, is the base, and only the disk's edge locates the ellipse); meant for a band of pixels
+    around the edge, where a base is a fair model of the glow.  ``tol``: least squares' ``ftol``
+    and ``xtol`` (a pass that only places the next one's band can stop early).
     """
     h, w = I.shape
     h_img = h
@@ -338,6 +500,9 @@ def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: 
     v_unsat = np.where(unsat, v, 0.0)
     any_sat = bool(sats.any())
     last = {}                          # the coverage of the last single evaluation (for jac)
+    if offsets:
+        n1 = np.bincount(line, weights=unsat.astype(float), minlength=n_lines)
+        sv = np.bincount(line, weights=v_unsat, minlength=n_lines)
 
     def resid_batch(P):
         """Residuals of k parameter vectors at once (rows of P): (k, n_pix + 1), each row equal to
@@ -351,12 +516,24 @@ def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: 
         num = np.bincount(idx.ravel(), weights=(v_unsat * cov).ravel(), minlength=k * n_lines)
         den = np.bincount(idx.ravel(), weights=(cu * cov).ravel(), minlength=k * n_lines)
         num, den = num.reshape(k, n_lines), den.reshape(k, n_lines)
-        g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
-        if has_sat:
-            G = np.array([math.exp(q[5]) for q in P])
-            g = np.where(sat_line[None, :], G[:, None], g)
-        g = np.maximum(g, 0.0)
-        pred = g[:, line] * cov
+        G = np.array([math.exp(q[5]) for q in P])[:, None] if has_sat else None
+        if offsets:
+            # per line, least squares of v ≈ g·c + b over its unsaturated pixels
+            sc = np.bincount(idx.ravel(), weights=cu.ravel(), minlength=k * n_lines).reshape(k, n_lines)
+            det = n1 * den - sc * sc
+            well = det > 1e-9 * np.maximum(n1 * den, 1e-30)
+            g = np.where(well, (n1 * num - sc * sv) / np.where(well, det, 1.0), 0.0)
+            if has_sat:
+                g = np.where(sat_line[None, :], G, g)
+            g = np.maximum(g, 0.0)
+            b = np.where(n1 > 0, (sv - g * sc) / np.maximum(n1, 1e-30), 0.0)
+            pred = g[:, line] * cov + b[:, line]
+        else:
+            g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
+            if has_sat:
+                g = np.where(sat_line[None, :], G, g)
+            g = np.maximum(g, 0.0)
+            pred = g[:, line] * cov
         out = np.empty((k, n_pix + 1))
         if any_sat:
             out[:, :n_pix] = np.where(unsat, v - pred, np.minimum(pred - satl, 0.0))
@@ -414,38 +591,40 @@ def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: 
     p0 = np.array(p0, dtype=float)
     try:
         sol = least_squares(resid, p0, jac=jac if batched else "2-point", method="lm",
-                            x_scale=np.array(xs_), diff_step=1e-4, max_nfev=400, ftol=1e-7, xtol=1e-7)
-        p = sol.x
+                            x_scale=np.array(xs_), diff_step=1e-4, max_nfev=400, ftol=tol, xtol=tol)
+        p, r = sol.x, sol.fun             # (the residuals at the solution: no evaluation more)
         ok = bool(sol.status >= 0)       # 0: evaluation budget spent; the sanity check decides
     except Exception:
         p, ok = p0, False
+        r = resid(p)
     # final gains on the whole bbox (also for lines outside the band)
     ysf, xsf = np.mgrid[0:h, 0:w]
     covf = _coverage(p[:5], xsf.ravel().astype(float), ysf.ravel().astype(float))
     linef = (ysf if axis == 0 else xsf).ravel()
-    unsf = ~sat.ravel()
     vf = I.ravel().astype(float) / scale
-    num = np.bincount(linef, weights=np.where(unsf, vf * covf, 0.0), minlength=n_lines)
-    den = np.bincount(linef, weights=np.where(unsf, covf * covf, 0.0), minlength=n_lines)
+    # the profile to decode: each line's level as its pixels show it, clipped ones included (a
+    # clipped line reads as bright as the clip allows, a line dipping below it reads lower; the
+    # decoder's harmonics absorb the clipping)
+    num = np.bincount(linef, weights=vf * covf, minlength=n_lines)
+    den = np.bincount(linef, weights=covf * covf, minlength=n_lines)
     chord = np.bincount(linef, weights=covf, minlength=n_lines)
-    satl_line = np.bincount(linef, weights=(~unsf & (covf > 0.5)).astype(float), minlength=n_lines) > 0
-    g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
-    g = np.where(satl_line, np.maximum(g, satl), g)
-    g = np.minimum(np.maximum(g, 0.0), satl if np.isfinite(satl) else np.inf) * scale
-    r = resid(p)
+    g = np.maximum(np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0), 0.0) * scale
     cost = float(np.sqrt(np.mean(r * r))) if r.size else float("inf")
     a, b = math.exp(p[2]), math.exp(p[3])
     good = ok and np.all(np.isfinite(p)) and -2 < p[0] < w + 1 and -2 < p[1] < h + 1 and a < 2 * max(h, w) and b < 2 * max(h, w)
     return DiskFit(float(p[0]), float(p[1]), a, b, float(p[4]), g, chord, cost, bool(good))
 
 
+def _filled_hull(mask: np.ndarray) -> np.ndarray:
+    """(uint8) the mask's convex hull, filled (stripes leave gaps inside a blob)."""
+    filled = np.zeros(mask.shape, np.uint8)
+    cv2.fillConvexPoly(filled, cv2.convexHull(cv2.findNonZero(mask.astype(np.uint8))), 1)
+    return filled
+
+
 def _ellipse_init(mask: np.ndarray) -> tuple:
     """(u, v, a, b, phi) from the second moments of the blob's filled convex hull."""
-    pts = cv2.findNonZero(mask.astype(np.uint8))
-    hull = cv2.convexHull(pts)
-    filled = np.zeros(mask.shape, np.uint8)
-    cv2.fillConvexPoly(filled, hull, 1)
-    filled |= mask.astype(np.uint8)
+    filled = _filled_hull(mask) | mask.astype(np.uint8)
     m = cv2.moments(filled, binaryImage=True)
     if m["m00"] <= 0:
         ys, xs = np.nonzero(mask)
@@ -458,6 +637,53 @@ def _ellipse_init(mask: np.ndarray) -> tuple:
     b_, a_ = 2 * np.sqrt(np.maximum(ev - 1 / 12, 1e-3) + 1 / 12)
     phi = math.atan2(evec[1, 1], evec[0, 1])
     return u, v, float(a_) + 0.5, float(b_) + 0.5, phi
+
+
+def _per_line(a: np.ndarray, axis: int) -> np.ndarray:
+    """A per-line array shaped to broadcast over the bbox (lines are rows for axis 0)."""
+    return a[:, None] if axis == 0 else a[None, :]
+
+
+def _disk_mask(I: np.ndarray, dil: np.ndarray, sat: np.ndarray, axis: int) -> np.ndarray:
+    """The lit disk without its glow, to start the fit from.
+
+    In a line that is not clipped, the pixels above ``DISK_LEVEL`` of the line's brightest: gamma
+    lifts the glow to some 40 % of the rim's level, and the rim stays above 75 % of the core.
+    Lines whose brightest stays under half the blob's (glow beyond the rim, dark stripes) have
+    none.  In a clipped blob a line's glow can come close to its clipped disk, but the glow is
+    not clipped: the clipped pixels, and those of the unclipped lines between clipped ones."""
+    lm = np.where(dil, I, -np.inf).max(axis=1 - axis)
+    top = float(lm.max()) if lm.size else 0.0
+    disk = (I >= DISK_LEVEL * _per_line(lm, axis)) & dil & _per_line(lm >= 0.5 * top, axis)
+    sat_line = sat.any(axis=1 - axis)
+    # only a largely clipped disk (a quarter of it, say) is bright enough for glow near the clip
+    if sat.sum() >= 0.25 * disk.sum() and sat_line.any():
+        idx = np.nonzero(sat_line)[0]
+        between = np.zeros_like(sat_line)
+        between[idx[0]:idx[-1] + 1] = True
+        disk = (disk & _per_line(between & ~sat_line, axis)) | sat
+    return disk
+
+
+def _edge_distance(shape: tuple[int, int], p: tuple) -> np.ndarray:
+    """Signed distance (px, negative inside) of each bbox pixel from the ellipse p = (u, v, a, b,
+    phi)'s boundary."""
+    hh, ww = shape
+    yy, xx = np.mgrid[0:hh, 0:ww]
+    q = np.array([[p[0], p[1], math.log(max(p[2], 0.5)), math.log(max(p[3], 0.5)), p[4]]])
+    _, d = _coverage_rows(q, xx.ravel().astype(float), yy.ravel().astype(float), with_d=True)
+    return d[0].reshape(shape)
+
+
+def _halo_profile(I: np.ndarray, sat: np.ndarray, fit: DiskFit, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """A clipped bulb's line profile from its glow: each line's mean over the unclipped pixels
+    ``HALO`` px outside the fitted edge (the glow is the bulb's light, striped like it, and far
+    from clipping where the disk is clipped), weighted by their number."""
+    d = _edge_distance(I.shape, (fit.u, fit.v, fit.a, fit.b, fit.phi))
+    ring = (d >= HALO[0]) & (d <= HALO[1]) & ~sat
+    n = ring.sum(axis=1 - axis).astype(float)
+    tot = np.where(ring, I, 0.0).sum(axis=1 - axis)
+    return np.where(n > 0, tot / np.maximum(n, 1.0), 0.0), np.where(n >= 2, n, 0.0)
 
 
 def _stripe_axis(I: np.ndarray, region: np.ndarray, sigma: float, peak: float) -> tuple[int | None, float]:
@@ -494,8 +720,9 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
     """LED blobs in one image → :class:`Detections` (see the module docstring).
 
     ``image_dn``: (H, W) or (H, W, 3) in DN (raw, PNG or JPEG values).  ``black_level``: DN of no
-    light.  ``saturation_dn``: DN at and above which a pixel is clipped (default: 255 for 8-bit,
-    the top value of an integer image that is visibly clipped there, else none).
+    light.  ``saturation_dn``: DN at and above which a pixel is clipped (default: for an 8-bit
+    photo, a little below the clipped plateau of its lit pixels, else 255; the top value of an
+    integer image that is visibly clipped there; else none).
     ``mode``: ``oracle`` (ids from ``expected``: {led_id: (u, v)} projected centres) or ``decoded``
     (ids from the light: frequency ids from ``leds.frequency_hz``, or OOK packets when
     ``modulation`` is a :class:`benchmark.scene.ModOok`).  ``row_time_s``: time between lines
@@ -603,7 +830,9 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
         raise ValueError(f"mode must be 'oracle' or 'decoded', got {mode!r}")
     raw = np.asarray(image_dn)
     mono = raw.ndim == 2 or (raw.ndim == 3 and raw.shape[2] == 1)
-    use_rois = fast and mono and raw.shape[0] * raw.shape[1] >= ROI_MIN_PIXELS
+    # 8-bit images are photos (JPEG, an ISP's tone curve), the rest raw frames (linear DN)
+    photo = raw.dtype == np.uint8
+    use_rois = fast and mono and not photo and raw.shape[0] * raw.shape[1] >= ROI_MIN_PIXELS
     if use_rois:
         # the big mono frame stays as it is; grey values (float32, black subtracted) are made
         # only for the samples and regions that need them
@@ -622,21 +851,30 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
         def gray(y0, y1, x0, x1):
             return img[y0:y1, x0:x1]
         H, W = img.shape
-    if saturation_dn is None:
-        sd = (_default_saturation(src, top) if use_rois
-              else _default_saturation(raw if raw.ndim == 2 else raw[..., 1]))
-        saturation_dn = sd
-    sat_level = (float(saturation_dn) - black_level) if saturation_dn is not None else np.inf
+    if saturation_dn is None and not photo:
+        saturation_dn = (_default_saturation(src, top) if use_rois
+                         else _default_saturation(raw if raw.ndim == 2 else raw[..., 1]))
     row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
-    if use_rois:
+    bgmap = thr_map = None
+    if photo:
+        seg, bgmap, noise, sigma_px = photo_background(img)
+        bg = 0.0
+        peak = float(seg.max()) if seg.size else 0.0
+        # segmented in units of the local threshold (noise varies across a photo; it is never
+        # below the 8-bit steps' own, 1/√12 DN)
+        thr_map = np.maximum(K_SIGMA * np.maximum(noise, 1.0 / math.sqrt(12.0)), REL_THRESHOLD * peak)
+        seg = seg / thr_map
+    elif use_rois:
         bg, sigma = background_noise(src, BG_SAMPLES, offset=off)
+        sigma_px = sigma
         peak = float(np.float32(top) - np.float32(black_level)) if src.size else 0.0
     else:
         bg, sigma = background_noise(img)
+        seg, sigma_px = img, sigma
         peak = float(img.max()) if img.size else 0.0
     if peak <= bg:
         return Detections.empty()
-    thr = bg + max(K_SIGMA * sigma, REL_THRESHOLD * (peak - bg))
+    thr = 1.0 if photo else bg + max(K_SIGMA * sigma, REL_THRESHOLD * (peak - bg))
     aspect = camera.fy / camera.fx
     freqs = np.asarray(leds.frequency_hz, dtype=float) if leds is not None and len(leds) else np.zeros(0)
     fpos = freqs[freqs > 0]
@@ -645,8 +883,8 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
     rois = _candidate_rois(src, thr + off, peak_min + off, aspect) if use_rois else None
     if rois is None:
         if img is None:
-            img = to_gray(raw) - np.float32(black_level)
-        blobs = segment(img, thr, aspect, max_gap, peak_min=peak_min)
+            seg = img = to_gray(raw) - np.float32(black_level)
+        blobs = segment(seg, thr, aspect, max_gap, peak_min=peak_min)
     else:
         blobs = []
         for y0, y1, x0, x1, allowed in rois:
@@ -658,8 +896,7 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
     if not blobs:
         return Detections.empty()
 
-    rec = []
-    axes = []
+    crops = []
     for bl in blobs:
         h, w = bl.mask.shape
         pad = 3
@@ -668,21 +905,44 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
         sub = gray(y0, y1, x0, x1).astype(np.float64)
         m = np.zeros(sub.shape, bool)
         m[bl.y0 - y0:bl.y0 - y0 + h, bl.x0 - x0:bl.x0 - x0 + w] = bl.mask
-        # local background: the padded bbox ring outside the dilated blob
+        # the blob's surroundings: the padded bbox ring outside the dilated blob
         dil = cv2.dilate(m.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
         ring = ~dil
-        local_bg = float(np.median(sub[ring])) if ring.sum() >= 8 else bg
-        if not np.isfinite(local_bg) or local_bg > thr:
-            local_bg = bg
+        if bgmap is not None and ring.sum() >= 8:
+            # a photo's background map cannot follow every turn of a room's light: a blob must
+            # also stand out of its own surroundings, as a bulb does
+            ss = seg[y0:y1, x0:x1]
+            if float(ss[m].max() - np.median(ss[ring])) < peak_min - bg:
+                continue
+        crops.append((bl, x0, y0, sub, m, dil))
+    if not crops:
+        return Detections.empty()
+    if saturation_dn is None and photo:
+        # a photo's clipping shows in its lit pixels (JPEG spreads it below full scale); +½: the
+        # rounding that the test ``≥ saturation_dn − ½`` below allows integer levels
+        lit = np.concatenate([sub[m] for _, _, _, sub, m, _ in crops]) + black_level
+        level = clip_level(lit)
+        saturation_dn = (255.0 if level is None
+                         else level - SAT_MARGIN * (level - black_level) + 0.5)
+    sat_level = (float(saturation_dn) - black_level) if saturation_dn is not None else np.inf
+
+    rec = []
+    axes = []
+    for bl, x0, y0, sub, m, dil in crops:
+        ring = ~dil
+        if bgmap is None:
+            base, above = bg, thr - bg
+        else:
+            box = (slice(y0, y0 + sub.shape[0]), slice(x0, x0 + sub.shape[1]))
+            base, above = float(np.median(bgmap[box])), float(np.median(thr_map[box]))
+        local_bg = float(np.median(sub[ring])) if ring.sum() >= 8 else base
+        if not np.isfinite(local_bg) or local_bg > base + above:
+            local_bg = base
         I = sub - local_bg
         satm = (sub + black_level >= saturation_dn - 0.5) if saturation_dn is not None else np.zeros(sub.shape, bool)
         satm = satm & dil
-        # hull region (stripes leave gaps inside it)
-        pts = cv2.findNonZero(m.astype(np.uint8))
-        hull_m = np.zeros(sub.shape, np.uint8)
-        cv2.fillConvexPoly(hull_m, cv2.convexHull(pts), 1)
-        region = hull_m.astype(bool)
-        ax, an = _stripe_axis(I, region, sigma, peak - bg)
+        region = _filled_hull(m).astype(bool)
+        ax, an = _stripe_axis(I, region, sigma_px, peak - bg)
         axes.append(ax)
         rec.append(dict(x0=x0, y0=y0, I=I, m=m, dil=dil, sat=satm, region=region, pieces=bl.pieces,
                         area=int(bl.mask.sum()), an=an))
@@ -711,8 +971,19 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
             um, vm = float(xs.mean()), float(ys.mean())
         axis = consensus if ax is None else ax
         init = _ellipse_init(m)
+        # a big blob that is more than a flat disk is fitted on its edge, from the disk without
+        # its glow: in a photo (a tone curve, sharpening, JPEG: never a flat disk), or clipped, or
+        # with a glow around it (lit well beyond its disk); a flat disk the plain way
+        edge = False
+        if min(init[2], init[3]) >= EDGE_MIN_RADIUS:
+            disk = _disk_mask(I, dil, satm, axis)
+            if disk.sum() >= MIN_AREA:
+                around = cv2.dilate(_filled_hull(disk), np.ones((5, 5), np.uint8)).astype(bool)
+                edge = photo or bool(satm.any()) or (m & ~around).sum() > HALO_MIN * m.sum()
+                if edge:
+                    init = _ellipse_init(disk)
         band = None
-        if I.size > FIT_MAX_PIXELS:
+        if I.size > FIT_MAX_PIXELS and not edge:
             yy, xx = np.mgrid[0:hh, 0:ww]
             covi = _coverage(np.array([init[0], init[1], math.log(init[2]), math.log(init[3]), init[4]]),
                              xx.astype(float), yy.astype(float))
@@ -724,21 +995,46 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
             # are not lit themselves (dark stripes, beyond the disk's rim): leave those out
             sat_line = satm.any(axis=1 - axis)
             reach = max(3, int(round(0.03 * max(hh, ww))))
-            near = np.convolve(sat_line.astype(float), np.ones(2 * reach + 1), "same") > 0
+            # ('full', centred: 'same' would return the kernel's length for a short blob)
+            near = np.convolve(sat_line.astype(float), np.ones(2 * reach + 1), "full")[
+                reach:reach + len(sat_line)] > 0
             drop = near & ~sat_line
-            keep = np.broadcast_to(~(drop[:, None] if axis == 0 else drop[None, :]), I.shape)
+            keep = np.broadcast_to(_per_line(~drop, axis), I.shape)
             band = keep.copy() if band is None else (band & keep)
-        fit = fit_disk(I, satm, sat_level, axis, init, aspect, band, batched=fast)
+        if edge:
+            # the bulb's edge locates it, its glow and core do not: a step per line, fitted on
+            # narrowing bands around the edge
+            fit = None
+            for k, width in enumerate(EDGE_BANDS):
+                eb = np.abs(_edge_distance(I.shape, init)) <= width
+                trial = fit_disk(I, satm, sat_level, axis, init, aspect,
+                                 eb if band is None else (eb & band), batched=fast, offsets=True,
+                                 tol=1e-7 if k == len(EDGE_BANDS) - 1 else 1e-4)
+                if not trial.ok:
+                    break
+                fit, init = trial, (trial.u, trial.v, trial.a, trial.b, trial.phi)
+            fit = trial if fit is None else fit
+        else:
+            fit = fit_disk(I, satm, sat_level, axis, init, aspect, band, batched=fast)
         striped = False
+        prof = dec_w = None
         if fit.ok:
-            sel = fit.chord >= 1.0
-            gs = fit.gains[sel]
+            # the line profile, its weights for the stripe test and for decoding: the disk's
+            # lines, or a mostly clipped bulb's glow
+            prof, wts, dec_w = fit.gains, fit.chord, _line_weights(fit.chord)
+            lines = dec_w > 0
+            if edge and (satm.any(axis=1 - axis) & lines).sum() >= HALO_LINES * max(lines.sum(), 1):
+                prof, wts = _halo_profile(I, satm, fit, axis)
+                dec_w = wts
+            sel = wts >= 1.0
+            gs = prof[sel]
             if gs.size >= 2 and np.max(gs) > 0:
-                wts = fit.chord[sel]
-                mean = np.sum(wts * gs) / np.sum(wts)
-                sd = math.sqrt(np.sum(wts * (gs - mean) ** 2) / np.sum(wts))
+                w_ = wts[sel]
+                mean = np.sum(w_ * gs) / np.sum(w_)
+                sd = math.sqrt(np.sum(w_ * (gs - mean) ** 2) / np.sum(w_))
                 striped = (sd / max(mean, 1e-30) > STRIPE_MIN_VARIATION) or r_["pieces"] > 1
-        if striped:
+        if striped or (edge and fit.ok):
+            # (a big blob's edge fit is the better centroid, stripes or not)
             u, v = fit.u, fit.v
             area = math.pi * fit.a * fit.b
             radius = max(fit.a, fit.b)
@@ -751,8 +1047,7 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
         out["area"].append(float(area))
         out["flux"].append(flux)
         out["sat"].append(bool(satm.any()))
-        prof = fit.gains if (fit.ok and striped) else None
-        out["prof"].append((prof, fit.chord if fit.ok else None, axis))
+        out["prof"].append((prof if striped else None, dec_w, axis))
         out["striped"].append(striped)
         out["radius"].append(radius)
 
@@ -787,19 +1082,17 @@ def _detect(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode
     else:
         from .scene import ModOok  # local: avoid a cycle at import time
         if isinstance(modulation, ModOok):
-            for k, (prof, chord, axis) in enumerate(out["prof"]):
+            for k, (prof, wts, axis) in enumerate(out["prof"]):
                 if prof is None:
                     continue
-                wts = _line_weights(chord)
                 res = decode_ook(prof, wts, row_time, modulation.symbol_rate_hz, modulation.id_bits)
                 if res.led_id >= 0 and (leds is None or res.led_id in set(int(i) for i in leds.ids)):
                     ids[k], conf[k] = res.led_id, res.confidence
         elif fpos.size:
             cand_ids = np.asarray(leds.ids)[freqs > 0]
-            for k, (prof, chord, axis) in enumerate(out["prof"]):
+            for k, (prof, wts, axis) in enumerate(out["prof"]):
                 if prof is None:
                     continue
-                wts = _line_weights(chord)
                 res = decode_frequency(prof, wts, row_time, fpos)
                 fhz[k] = res.frequency_hz
                 if res.index >= 0:

@@ -224,13 +224,15 @@ def _grid_rss(t, x, y, w, grid, harmonics_for) -> np.ndarray:
 
 def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_s: float,
                      candidates_hz: Sequence[float], *, min_explained: float = 0.35,
-                     min_depth: float = 0.02) -> FrequencyDecode:
+                     min_depth: float = 0.02, min_periods: float = 2.0) -> FrequencyDecode:
     """The candidate frequency that best explains a line profile (see the module docstring).
 
     ``profile[s]`` is the lit level in line s (any units), ``weights[s]`` its reliability (e.g. the
     number of pixels averaged; 0 drops a line).  Lines are ``line_time_s`` apart in time.  A
     profile whose fundamental's amplitude is below ``min_depth`` of its mean level is unmodulated
-    (index −1), as is one where the best model explains less than ``min_explained`` of the variance.
+    (index −1), as is one where the best model explains less than ``min_explained`` of the variance,
+    and one that spans fewer than ``min_periods`` periods of the winner: a single dark band (a
+    window's frame across a bright pane) fits a period of something, a stripe pattern repeats.
     """
     y = np.asarray(profile, dtype=float)
     w = np.ones_like(y) if weights is None else np.asarray(weights, dtype=float)
@@ -303,7 +305,7 @@ def decode_frequency(profile: np.ndarray, weights: np.ndarray | None, line_time_
     _, amps = _fit(t, x, y, w, fb, harmonics_for(fb))
     depth = amps[0] / max(abs(ybar), 1e-300)
     n_par = 2 * harmonics_for(fb)          # beyond the baseline, which rss0 has too
-    if explained < max(min_explained, 3.0 * n_par / n) or depth < min_depth:
+    if explained < max(min_explained, 3.0 * n_par / n) or depth < min_depth or periods < min_periods:
         return FrequencyDecode(-1, f_est if depth >= min_depth else float("nan"), 0.0, float(explained))
     return FrequencyDecode(best, f_est, conf, float(explained))
 

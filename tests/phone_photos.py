@@ -13,7 +13,10 @@ test rig: five LEDs at 2, 2.5, 3, 3.5 and 4 kHz; a Lumia 1020 reads a line every
 * the phone's ISP: tone curve, sharpening (unsharp mask with overshoot), noise, and JPEG at phone
   qualities with 4:2:0 chroma (OpenCV's default);
 * a dim room around the bulbs, and the photo either way round (portrait photos have their stripes
-  across columns).
+  across columns);
+* optionally a window (``window=k``): a large bright pane, unmodulated, k times as bright as the
+  bulbs' cores (linear, before clipping), with a frame dividing it into four panes, a sky
+  gradient and soft edges; the bulbs keep clear of it.
 """
 from __future__ import annotations
 
@@ -34,6 +37,7 @@ class Photo:
     row_time_s: float
     transposed: bool                   # stripes across columns
     radii_px: dict[int, float] = field(default_factory=dict)
+    window_px: tuple[float, float, float, float] | None = None   # (x0, y0, x1, y1) in the image
 
 
 def _line_weight(f, duty, phase, t_lines, exposure, rise_s, floor, n_sub=48):
@@ -47,10 +51,36 @@ def _line_weight(f, duty, phase, t_lines, exposure, rise_s, floor, n_sub=48):
     return floor + (1.0 - floor) * on.mean(axis=1)
 
 
+def _window_box(seed: int, W: int, H: int) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) of the window, from its own generator (the bulbs' draws stay as they are)."""
+    g = np.random.default_rng([seed, 17])
+    w, h = g.uniform(0.2, 0.3) * W, g.uniform(0.3, 0.45) * H
+    x0, y0 = g.uniform(0.02 * W, 0.98 * W - w), g.uniform(0.02 * H, 0.98 * H - h)
+    return float(x0), float(y0), float(x0 + w), float(y0 + h)
+
+
+def _clear_of(box, cu: float, cv: float, margin: float) -> bool:
+    x0, y0, x1, y1 = box
+    return cu < x0 - margin or cu > x1 + margin or cv < y0 - margin or cv > y1 + margin
+
+
+def _window_light(box, xx: np.ndarray, yy: np.ndarray) -> np.ndarray:
+    """Relative light of the window: 1 at its brightest; panes (a sky gradient, a little texture)
+    with a dark frame between them, edges softened by the lens (about 2 px)."""
+    x0, y0, x1, y1 = box
+    w, h = x1 - x0, y1 - y0
+    inside = (xx >= x0) & (xx < x1) & (yy >= y0) & (yy < y1)
+    bar = 0.04 * min(w, h)
+    frame = (np.abs(xx - 0.5 * (x0 + x1)) < bar / 2) | (np.abs(yy - 0.5 * (y0 + y1)) < bar / 2)
+    sky = 1.0 - 0.25 * (yy - y0) / h + 0.05 * np.sin(xx / 23.0) * np.cos(yy / 37.0)
+    light = np.where(inside & ~frame, sky, np.where(inside, 0.03, 0.0))
+    return cv2.GaussianBlur(light, (0, 0), 2.0)
+
+
 def phone_photo(seed: int, *, width: int = 2016, height: int = 1512, row_time_s: float = 21e-6,
                 freqs=LUXAPOSE_HZ, min_periods: float = 3.0, overexpose: float = 3.0,
                 jpeg_quality: int | None = None, transpose: bool | None = None,
-                room: bool = True) -> Photo:
+                room: bool = True, window: float = 0.0) -> Photo:
     g = np.random.default_rng(seed)
     if transpose is None:
         transpose = bool(g.integers(2))
@@ -58,13 +88,13 @@ def phone_photo(seed: int, *, width: int = 2016, height: int = 1512, row_time_s:
         jpeg_quality = int(g.integers(70, 96))
     # sensor frame: lines are rows of the (landscape) sensor
     H, W = height, width
-    n = len(freqs)
     exposure = float(g.uniform(0.15, 0.45)) / max(freqs)   # shorter than the fastest half-period
     t0 = float(g.uniform(0, 1))
     t_lines = t0 + np.arange(H) * row_time_s
     lin = np.zeros((H, W), np.float64)
     yy, xx = np.mgrid[0:H, 0:W]
     centres, radii = {}, {}
+    win = _window_box(seed, W, H) if window > 0 else None
     # bulbs at spread-out places, each big enough for min_periods stripe periods of its frequency
     placed = []
     for i, f in enumerate(freqs):
@@ -73,13 +103,19 @@ def phone_photo(seed: int, *, width: int = 2016, height: int = 1512, row_time_s:
         r = float(g.uniform(r_min, max(1.6 * r_min, 60.0)))
         for _ in range(200):
             cu, cv = g.uniform(r + 40, W - r - 40), g.uniform(r + 40, H - r - 40)
-            if all(np.hypot(cu - pu, cv - pv) > r + pr + 60 for pu, pv, pr in placed):
+            if (all(np.hypot(cu - pu, cv - pv) > r + pr + 60 for pu, pv, pr in placed)
+                    and (win is None or _clear_of(win, cu, cv, r + 40))):
                 break
         placed.append((cu, cv, r))
         centres[i], radii[i] = (float(cu), float(cv)), r
         aspect = float(g.uniform(0.85, 1.0))           # seen a little off-axis
         rot = float(g.uniform(0, np.pi))
-        dx, dy = xx - cu, yy - cv
+        glow_px = float(g.uniform(4, 15))
+        # the bulb's light beyond 26 glow lengths is below 1e-12: the box around it holds the rest
+        reach = r + 26.0 * glow_px
+        box = (slice(max(int(cv - reach), 0), min(int(cv + reach) + 1, H)),
+               slice(max(int(cu - reach), 0), min(int(cu + reach) + 1, W)))
+        dx, dy = xx[box] - cu, yy[box] - cv
         xr = np.cos(rot) * dx + np.sin(rot) * dy
         yr = (-np.sin(rot) * dx + np.cos(rot) * dy) / aspect
         rho = np.hypot(xr, yr) / r
@@ -87,10 +123,12 @@ def phone_photo(seed: int, *, width: int = 2016, height: int = 1512, row_time_s:
         edge = np.clip((1.0 - rho) * r + 0.5, 0.0, 1.0)
         core = 0.55 + 0.45 * np.exp(-(rho / 0.55) ** 2)
         bulb = edge * core
-        glow = 0.08 * np.exp(-np.maximum(rho - 1.0, 0.0) * r / float(g.uniform(4, 15))) * (rho > 1)
+        glow = 0.08 * np.exp(-np.maximum(rho - 1.0, 0.0) * r / glow_px) * (rho > 1)
         w = _line_weight(f, float(g.uniform(0.35, 0.65)), float(g.uniform(0, 1 / f)), t_lines,
                          exposure, float(g.uniform(2e-6, 1.5e-5)), float(g.uniform(0.0, 0.06)))
-        lin += (bulb + glow) * w[:, None] * overexpose * float(g.uniform(0.7, 1.3))
+        lin[box] += (bulb + glow) * w[box[0], None] * overexpose * float(g.uniform(0.7, 1.3))
+    if win is not None:
+        lin += _window_light(win, xx, yy) * window * overexpose
     if room:
         # a dim room: a smooth gradient and some texture, unmodulated
         bg = 0.02 + 0.03 * (xx / W) + 0.02 * np.sin(yy / 97.0) * np.cos(xx / 131.0)
@@ -109,9 +147,10 @@ def phone_photo(seed: int, *, width: int = 2016, height: int = 1512, row_time_s:
     if transpose:
         rgb = np.ascontiguousarray(np.transpose(rgb, (1, 0, 2)))
         centres = {i: (v, u) for i, (u, v) in centres.items()}
+        win = None if win is None else (win[1], win[0], win[3], win[2])
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
                            [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
     assert ok
     img = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     return Photo(img, buf.tobytes(), centres, {i: float(f) for i, f in enumerate(freqs)},
-                 row_time_s, transpose, radii)
+                 row_time_s, transpose, radii, win)

@@ -102,3 +102,20 @@ def test_fast_equals_reference_on_a_big_frame_with_blobs_of_all_sizes():
     same(fast, ref, tol=1e-3, flux_rtol=1e-3)
     # the 2 px blob next to the 25 px one merges into it (stripe-piece merging), as it always did
     assert set(range(len(centres))) - {3} <= set(fast.led_id.tolist())
+
+
+def test_fast_equals_reference_on_phone_photos():
+    """8-bit photos (the photo path: smoothed, mapped background; edge-band fits with a base per
+    line; clipped plateaus found): the batched Jacobian gives scipy's numbers here too."""
+    from phone_photos import phone_photo
+    from test_phone_photos import camera_for, luxapose_leds
+
+    for seed, kw in ((11, dict(overexpose=10.0, transpose=False)),
+                     (12, dict(overexpose=0.4, window=8.0, transpose=False))):
+        ph = phone_photo(seed, width=1000, height=750, **kw)
+        cam, leds = camera_for(ph), luxapose_leds()
+        fast = D.detect(ph.image, cam, leds, mode="decoded")
+        ref = D.detect_reference(ph.image, cam, leds, mode="decoded")
+        assert (fast.led_id >= 0).sum() >= 4
+        same(fast, ref)
+

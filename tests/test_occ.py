@@ -58,6 +58,7 @@ def test_waveforms_from_modulation_are_seeded():
 
 
 CANDS = np.arange(2000.0, 6001.0, 500.0)
+LUX = np.array([2000.0, 2500.0, 3000.0, 3500.0, 4000.0])      # Luxapose's five ids
 
 
 def harsh_profile(g, f, line_time, periods):
@@ -98,6 +99,19 @@ def test_frequency_unmodulated_is_unknown():
     for _ in range(50):
         y = 0.8 + g.normal(0, 0.01, 60)
         assert decode_frequency(y, None, 1e-5, CANDS).index == -1
+
+
+def test_frequency_single_dark_band_is_unknown():
+    """One dark band across a bright blob (a window's frame between two panes) spans about a period
+    of some candidate, and is no stripe pattern; the same band repeated is."""
+    line_time = 2.1e-5
+    for dark in (8, 10, 12, 14):
+        y = np.full(2 * dark + 6, 0.9)
+        y[dark // 2 + 3:dark // 2 + 3 + dark] = 0.05
+        assert decode_frequency(y, None, line_time, LUX).index == -1, dark
+    f = LUX[1]
+    y = line_weights(SquareWave(f, 0.5, 0.0), int(3.0 / (f * line_time)), 0.0, line_time, 1e-5)
+    assert LUX[decode_frequency(y, None, line_time, LUX).index] == f
 
 
 def test_frequency_confidence_is_high_when_clean():

@@ -1,6 +1,7 @@
 """Decoding on phone photographs made without occbench's renderer or sensor (tests/phone_photos.py):
 Luxapose's five ids 500 Hz apart, JPEG, sharpening, clipped cores with blooming, uneven bulbs,
-either orientation, as few as three stripe periods, and `occbench detect` on the files."""
+either orientation, as few as three stripe periods, heavily clipped colour, very dim photos, a
+bright window, and `occbench detect` on the files."""
 from __future__ import annotations
 
 import json
@@ -31,6 +32,23 @@ def luxapose_leds():
                   frequency_hz=np.asarray(LUXAPOSE_HZ))
 
 
+def detect_photo(photo):
+    """`detect` in decoded mode, a portrait photo against the landscape calibration."""
+    cam = camera_for(photo)
+    if photo.transposed:
+        cam = D.camera_for_image(cam, *photo.image.shape[1::-1], "test")
+    return D.detect(photo.image, cam, luxapose_leds(), mode="decoded")
+
+
+def nearest(photo, det):
+    """{led index: (index of the nearest blob, its distance from the bulb's true centre)}."""
+    out = {}
+    for i, (u, v) in photo.centres.items():
+        d = np.hypot(det.u - u, det.v - v)
+        out[i] = (int(np.argmin(d)), float(d.min())) if len(det) else (-1, np.inf)
+    return out
+
+
 def score(photo, det):
     """(right ids, total, |frequency error| of the rightly identified blobs)."""
     ok, ferr = 0, []
@@ -56,10 +74,7 @@ def test_phone_photos_decode(case):
     ferr = []
     for seed in range(6):
         ph = phone_photo(1000 + seed, width=1600, height=1200, **case)
-        det = D.detect(ph.image, camera_for(ph) if not ph.transposed else
-                       D.camera_for_image(camera_for(ph), *ph.image.shape[1::-1], "test"),
-                       luxapose_leds(), mode="decoded")
-        o, t, fe = score(ph, det)
+        o, t, fe = score(ph, detect_photo(ph))
         ok, total, ferr = ok + o, total + t, ferr + fe
     assert ok / total >= 0.96, (ok, total)
     # the frequency itself comes out right, not only the nearest id
@@ -70,12 +85,66 @@ def test_phone_photo_centroids_are_unbiased():
     errs = []
     for seed in range(4):
         ph = phone_photo(2000 + seed, width=1600, height=1200, overexpose=2.0)
-        det = D.detect(ph.image, camera_for(ph) if not ph.transposed else
-                       D.camera_for_image(camera_for(ph), *ph.image.shape[1::-1], "test"),
-                       luxapose_leds(), mode="decoded")
-        for i, (u, v) in ph.centres.items():
-            d = np.hypot(det.u - u, det.v - v)
-            errs.append(float(d.min()))
+        errs += [d for _, d in nearest(ph, detect_photo(ph)).values()]
+    assert np.median(errs) < 0.15, errs
+
+
+def test_clipped_colour_photo_is_saturated_and_centred():
+    """Ten times over-exposed: the disks clipped (white-balanced and JPEG'd, so the clip reads
+    some 236–248 in grey, not 255), a glow nearly as bright around them.  Every bulb is flagged
+    saturated, its centre is the disk's to < 0.15 px (median; the glow-inflated blob put it
+    ~0.9 px off) and its id comes out right (from the glow's stripes where the disk is clipped)."""
+    ok = total = 0
+    errs, ferr, sat = [], [], []
+    for seed in range(2001, 2004):
+        ph = phone_photo(seed, width=1600, height=1200, overexpose=10.0)
+        det = detect_photo(ph)
+        for j, d in nearest(ph, det).values():
+            errs.append(d)
+            sat.append(bool(det.saturated[j]))
+        o, t, fe = score(ph, det)
+        ok, total, ferr = ok + o, total + t, ferr + fe
+    assert all(sat), sat
+    assert np.median(errs) < 0.15, errs
+    assert ok / total >= 0.96, (ok, total)
+    assert np.median(ferr) < 15.0, ferr
+
+
+def test_very_dim_photo_in_the_dark():
+    """A fifth of a normal exposure in a dark room: the bulbs' stripes peak at some 12 σ of the
+    noise that gamma amplifies in the black (a third of them were lost); all found, ids right,
+    centred.  And photos of no bulbs at all, dark or in a room, yield no blob."""
+    ok = total = 0
+    errs, ferr = [], []
+    for seed in range(2001, 2004):
+        ph = phone_photo(seed, width=1600, height=1200, overexpose=0.2, room=False)
+        det = detect_photo(ph)
+        errs += [d for _, d in nearest(ph, det).values()]
+        o, t, fe = score(ph, det)
+        ok, total, ferr = ok + o, total + t, ferr + fe
+    assert ok / total >= 0.96, (ok, total)
+    assert np.median(errs) < 0.15 and np.median(ferr) < 15.0, (errs, ferr)
+    for room in (False, True):
+        empty = phone_photo(2010, width=1200, height=900, overexpose=0.0, room=room)
+        assert len(detect_photo(empty)) == 0
+
+
+def test_bright_window_hides_no_bulb_and_is_no_bulb():
+    """A window eight times as bright as the bulbs (clipped, four panes) beside dim bulbs in a
+    room: every bulb found with its id (the window used to drag the thresholds up and lose 30 % of
+    them), and nothing inside the window carries an id."""
+    ok = total = 0
+    errs = []
+    for seed in range(2001, 2004):
+        ph = phone_photo(seed, width=1600, height=1200, overexpose=0.4, window=8.0)
+        det = detect_photo(ph)
+        errs += [d for _, d in nearest(ph, det).values()]
+        o, t, _ = score(ph, det)
+        ok, total = ok + o, total + t
+        x0, y0, x1, y1 = ph.window_px
+        inside = (det.u > x0 - 5) & (det.u < x1 + 5) & (det.v > y0 - 5) & (det.v < y1 + 5)
+        assert not np.any(det.led_id[inside] >= 0), det.led_id[inside]
+    assert ok / total >= 0.96, (ok, total)
     assert np.median(errs) < 0.15, errs
 
 
