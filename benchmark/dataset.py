@@ -83,7 +83,7 @@ def producer() -> dict:
 def producer_change(old: Any, new: dict) -> str:
     """How producer ``old`` (a manifest's) differs from ``new``, in a few words; '' if it does not."""
     if not isinstance(old, dict):
-        return "a producer it does not record"
+        return "its manifest records none"
     diffs = []
     if old.get("code_sha256") != new["code_sha256"]:
         diffs.append(f"occbench code {str(old.get('code_sha256'))[:8]} -> {new['code_sha256'][:8]}")
