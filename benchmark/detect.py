@@ -91,6 +91,8 @@ PHOTO_BLUR = 1.0             # σ (px) of the smoothing a photo is segmented on
 BG_BLOCK = 64                # px: a photo's background map, block by block (a 20th of the
                              # photo's smaller side where that is more)
 BG_SPAN = 5                  # blocks: a bulb narrower than half of this many is not background
+NOISE_LAG = 4                # px between the pixels whose differences give a photo's noise
+DIFF_MAD_TO_SIGMA = 1.4826 / math.sqrt(2.0)   # σ of a pixel from the MAD of two pixels' difference
 
 
 @dataclass
@@ -143,7 +145,7 @@ def background_noise(img: np.ndarray, max_samples: float = 2e6, offset: float = 
     return med, sigma
 
 
-def diff_sigma(img: np.ndarray, lag: int = 4) -> float:
+def diff_sigma(img: np.ndarray, lag: int = NOISE_LAG) -> float:
     """Noise σ from differences of pixels ``lag`` apart along rows (1.4826·MAD/√2), from about
     ``BG_SAMPLES`` of them (rows spread evenly): blind to smooth backgrounds (a room, a gradient)
     that inflate a plain MAD, and with the lag beyond the reach of smoothing and sharpening, which
@@ -154,7 +156,7 @@ def diff_sigma(img: np.ndarray, lag: int = 4) -> float:
     d = (img[::step, lag:] - img[::step, :-lag]).ravel().astype(np.float64)
     if not d.size:
         return 0.0
-    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2.0))
+    return float(DIFF_MAD_TO_SIGMA * np.median(np.abs(d - np.median(d))))
 
 
 def _block_rows(n: int, block: int) -> tuple[np.ndarray, np.ndarray]:
@@ -217,9 +219,9 @@ def photo_background(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     H, W = sm.shape
     # bulbs' sizes in pixels grow with the photo's
     B = max(BG_BLOCK, min(H, W) // 20)
-    # the noise from differences 4 px apart along rows (see diff_sigma), block by block; a photo
-    # too narrow for that has its pixels' spread instead
-    lag = 4
+    # the noise from differences NOISE_LAG px apart along rows (see diff_sigma), block by block; a
+    # photo too narrow for that has its pixels' spread instead
+    lag = NOISE_LAG
     diff = np.empty_like(sm)
     if W > 2 * lag:
         diff[:, :W - lag] = sm[:, lag:] - sm[:, :W - lag]
@@ -231,7 +233,7 @@ def photo_background(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     level = np.median(_gather_blocks(sm, by, bx), axis=2)
     d = _gather_blocks(diff, by, bx)
     dev = np.abs(d - np.median(d, axis=2, keepdims=True))
-    noise = median_filter(1.4826 / math.sqrt(2.0) * np.median(dev, axis=2), size=3, mode="nearest")
+    noise = median_filter(DIFF_MAD_TO_SIGMA * np.median(dev, axis=2), size=3, mode="nearest")
     # a block that stands out, by more than a detection threshold, of the blocks around it and of
     # its nearest ones is lit (a big bulb), not background; the others keep their own level, so
     # that the map follows the room's light where a median filter would flatten its highlights
