@@ -78,15 +78,25 @@ class Camera:
         return float(self.K[1, 2])
 
     # ------------------------------------------------------------------------------- projection
+    @cached_property
+    def _lens(self) -> tuple[float, float, float, float, float] | None:
+        """The distortion coefficients as floats, or None for a distortion-free lens (the
+        projection's hot path then skips the polynomial)."""
+        return tuple(float(c) for c in self.dist) if np.any(self.dist) else None
+
     def distort(self, xn: np.ndarray) -> np.ndarray:
         """Normalised undistorted (x, y) → normalised distorted (x_d, y_d)."""
-        k1, k2, p1, p2, k3 = self.dist
+        if self._lens is None:
+            return np.array(xn, dtype=float)
+        k1, k2, p1, p2, k3 = self._lens
         x, y = xn[..., 0], xn[..., 1]
+        xy = x * y
         r2 = x * x + y * y
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        return np.stack([xd, yd], axis=-1)
+        out = np.empty(np.shape(xn))
+        out[..., 0] = x * radial + 2 * p1 * xy + p2 * (r2 + 2 * x * x)
+        out[..., 1] = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * xy
+        return out
 
     def _distort_jacobian(self, xn: np.ndarray) -> np.ndarray:
         """d(x_d, y_d) / d(x, y), shape (..., 2, 2)."""
@@ -103,14 +113,21 @@ class Camera:
         return J
 
     def to_pixels(self, xd: np.ndarray) -> np.ndarray:
-        return np.stack([self.fx * xd[..., 0] + self.K[0, 1] * xd[..., 1] + self.cx,
-                         self.fy * xd[..., 1] + self.cy], axis=-1)
+        return xd @ self.K[:2, :2].T + self.K[:2, 2]
+
+    def to_normalized_distorted(self, uv: np.ndarray) -> np.ndarray:
+        """Pixels → normalised distorted (x_d, y_d): the inverse of :meth:`to_pixels`."""
+        return (np.asarray(uv, dtype=float) - self.K[:2, 2]) @ self._K2_inv_T
+
+    @cached_property
+    def _K2_inv_T(self) -> np.ndarray:
+        return np.linalg.inv(self.K[:2, :2]).T
 
     def project_cam(self, Xc: np.ndarray) -> np.ndarray:
         """Camera-frame points (N, 3) → distorted pixels (N, 2) (points must have z > 0)."""
         Xc = np.asarray(Xc, dtype=float)
         xn = Xc[..., :2] / Xc[..., 2:3]
-        return self.to_pixels(self.distort(xn))
+        return self.to_pixels(xn if self._lens is None else self.distort(xn))
 
     def project(self, Xw: np.ndarray, R_wc: np.ndarray, C: np.ndarray) -> np.ndarray:
         """World points (N, 3) seen from pose (R_wc, C) → distorted pixels (N, 2)."""
@@ -149,11 +166,8 @@ class Camera:
         OpenCV's ``undistortPoints`` stops after a fixed number of fixed-point steps and is
         visibly inexact for strong distortion; Newton converges to machine precision.
         """
-        uv = np.asarray(uv, dtype=float)
-        yd = (uv[..., 1] - self.cy) / self.fy
-        xd = (uv[..., 0] - self.cx - self.K[0, 1] * yd) / self.fx
-        target = np.stack([xd, yd], axis=-1)
-        if not np.any(self.dist):
+        target = self.to_normalized_distorted(uv)
+        if self._lens is None:
             return target
         x = target.copy()
         for _ in range(iters):

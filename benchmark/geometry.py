@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -40,14 +41,25 @@ class LedMap:
     def position(self, led_id: int) -> np.ndarray:
         return self.positions[int(np.nonzero(self.ids == led_id)[0][0])]
 
+    @cached_property
+    def _row_of_id(self) -> np.ndarray:
+        """Row of each id (−1 where none): solvers look ids up once a frame, so this is built once."""
+        ids = np.asarray(self.ids, dtype=np.int64)
+        if ids.max(initial=0) > 10_000_000:
+            raise ValueError(f"LED ids up to {ids.max()}: ids are expected to be small non-negative integers")
+        table = np.full(int(ids.max(initial=-1)) + 2, -1, dtype=np.int64)   # last entry: any other id
+        table[ids[ids >= 0]] = np.nonzero(ids >= 0)[0]
+        return table
+
     def lookup(self, led_ids: np.ndarray) -> np.ndarray:
         """World positions of ``led_ids`` (N, 3); NaN for ids not on the map."""
-        idx = {int(i): k for k, i in enumerate(self.ids)}
-        out = np.full((len(led_ids), 3), np.nan)
-        for j, i in enumerate(led_ids):
-            k = idx.get(int(i))
-            if k is not None:
-                out[j] = self.positions[k]
+        table = self._row_of_id
+        led_ids = np.asarray(led_ids, dtype=np.int64).ravel()
+        if len(self.positions) == 0:
+            return np.full((len(led_ids), 3), np.nan)
+        rows = table[np.where((led_ids >= 0) & (led_ids < len(table)), led_ids, -1)]
+        out = self.positions[rows]
+        out[rows < 0] = np.nan
         return out
 
 

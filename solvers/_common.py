@@ -34,14 +34,25 @@ The 3-LED ambiguity (:func:`three_led_candidates`, :func:`choose_root`)
     (their positions) and ``root_chosen`` (the index).
 
 Refinement in pixels (:func:`refine_pose_pixels`)
-    Levenberg–Marquardt on the distorted-pixel reprojection error through the real camera model
-    (analytic Jacobian, :meth:`Camera.pose_jacobian`).  With isotropic Gaussian centroid noise this
-    is the maximum-likelihood pose; refining on undistorted normalised points (K = I) instead would
-    weight x and y by 1/fx² and 1/fy² (the paper's camera has fx = 500, fy = 1000) and is not.
+    Levenberg–Marquardt on the distorted-pixel reprojection error through the real camera model.
+    With isotropic Gaussian centroid noise this is the maximum-likelihood pose; refining on
+    undistorted normalised points (K = I) instead would weight x and y by 1/fx² and 1/fy² (the
+    paper's camera has fx = 500, fy = 1000) and is not.  poselib's compiled LM does it (OpenCV's
+    model is its ``FULL_OPENCV`` with k4..k6 = 0); :func:`refine_pose_pixels_numpy` (analytic
+    Jacobian, :meth:`Camera.pose_jacobian`) takes over where poselib does not converge or the K is
+    skewed.  The two reach the same minimum to 1e-8 m (``tests/test_solvers.py``).
+
+Speed
+    A solver's frame is a few dozen small-array steps, where numpy's per-call cost (about a
+    microsecond) is the time: the hot paths here avoid calls that do not pay for themselves at
+    n ≤ 100 (``python -m benchmarks solvers`` measures them).
 """
 from __future__ import annotations
 
+import math
+import weakref
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
@@ -62,22 +73,39 @@ class Degenerate(Exception):
 
 @dataclass(frozen=True, eq=False)
 class Prepared:
-    """The usable detections of one frame, in the solvers' terms."""
+    """The usable detections of one frame, in the solvers' terms.
+
+    ``xn`` and ``bearings`` are computed when first asked for: the pixel-space solvers never need
+    them for most frames, and a frame is a few tens of microseconds of work in all."""
 
     ids: np.ndarray          # (n,) LED ids
     uv: np.ndarray           # (n, 2) distorted pixels
-    xn: np.ndarray           # (n, 2) undistorted normalised image points (K = I)
-    bearings: np.ndarray     # (n, 3) unit bearings, camera frame
     X: np.ndarray            # (n, 3) LED world positions
     index: np.ndarray        # (n,) row of each in obs.detections
+    camera: Camera
     info: dict = field(default_factory=dict)   # 'dropped', 'duplicate_ids'
+    xn_known: np.ndarray | None = None         # xn, where prepare had to compute it anyway
 
     def __len__(self) -> int:
         return len(self.ids)
 
+    @cached_property
+    def xn(self) -> np.ndarray:
+        """(n, 2) undistorted normalised image points (K = I)."""
+        return self.camera.undistort_normalized(self.uv) if self.xn_known is None else self.xn_known
+
+    @cached_property
+    def bearings(self) -> np.ndarray:
+        """(n, 3) unit bearings, camera frame."""
+        b = np.ones((len(self), 3))
+        b[:, :2] = self.xn
+        b /= np.sqrt((b * b).sum(1))[:, None]
+        return b
+
     def take(self, k: np.ndarray) -> "Prepared":
-        return Prepared(self.ids[k], self.uv[k], self.xn[k], self.bearings[k], self.X[k], self.index[k],
-                        dict(self.info))
+        xn = self.__dict__.get("xn", self.xn_known)
+        return Prepared(self.ids[k], self.uv[k], self.X[k], self.index[k], self.camera, dict(self.info),
+                        None if xn is None else xn[k])
 
 
 def prepare(obs: Observation, min_leds: int, *, solver: str, check_collinear: bool = True) -> Prepared:
@@ -86,61 +114,82 @@ def prepare(obs: Observation, min_leds: int, *, solver: str, check_collinear: bo
     n0 = len(det)
     if n0 == 0:
         raise Degenerate("no LEDs detected")
+    cam = obs.camera
     ids = np.asarray(det.led_id, dtype=int)
-    uv = np.column_stack([np.asarray(det.u, dtype=float), np.asarray(det.v, dtype=float)])
+    uv = det.uv
     X = obs.leds.lookup(ids)
     dropped: dict[str, list[int]] = {}
-    unknown = (ids < 0) | ~np.all(np.isfinite(X), axis=1)
-    if unknown.any():
-        dropped["id not on the LED map"] = ids[unknown].tolist()
-    bad_px = ~np.all(np.isfinite(uv), axis=1) & ~unknown
-    if bad_px.any():
-        dropped["pixel not finite"] = ids[bad_px].tolist()
-    keep = ~(unknown | bad_px)
-    xn = np.full((n0, 2), np.nan)
-    if keep.any():
-        xn[keep] = obs.camera.undistort_normalized(uv[keep])
-        # Newton must have converged onto the lens model's invertible zone
-        back = obs.camera.distort(xn[keep])
-        K = obs.camera.K
-        target_y = (uv[keep, 1] - K[1, 2]) / K[1, 1]
-        target_x = (uv[keep, 0] - K[0, 2] - K[0, 1] * target_y) / K[0, 0]
-        err = np.hypot(back[:, 0] - target_x, back[:, 1] - target_y)
-        r2 = (xn[keep] ** 2).sum(1)
-        lost = ~np.isfinite(err) | (err > 1e-9) | (r2 >= obs.camera._valid_radius2)
-        if lost.any():
-            kk = np.nonzero(keep)[0][lost]
-            dropped["pixel outside the lens model's invertible zone"] = ids[kk].tolist()
-            keep[kk] = False
-    idx = np.nonzero(keep)[0]
+    xn = None
+    # (a missing id's row is NaN, so one finite sum clears every row)
+    if cam._lens is None and ids.min() >= 0 and math.isfinite(float(X.sum()) + float(uv.sum())):
+        idx = np.arange(n0)     # the common case, kept cheap: every detection usable, no lens to invert
+    else:
+        keep = (ids >= 0) & np.isfinite(X).all(1) & np.isfinite(uv).all(1)
+        unknown = (ids < 0) | ~np.isfinite(X).all(1)
+        if unknown.any():
+            dropped["id not on the LED map"] = ids[unknown].tolist()
+        if (~keep & ~unknown).any():
+            dropped["pixel not finite"] = ids[~keep & ~unknown].tolist()
+        xn = np.full((n0, 2), np.nan)
+        if keep.any():
+            xn[keep] = cam.undistort_normalized(uv[keep])
+            # Newton must have converged onto the lens model's invertible zone
+            back = cam.distort(xn[keep])
+            err = np.hypot(*(back - cam.to_normalized_distorted(uv[keep])).T)
+            r2 = (xn[keep] ** 2).sum(1)
+            lost = ~np.isfinite(err) | (err > 1e-9) | (r2 >= cam._valid_radius2)
+            if lost.any():
+                kk = np.nonzero(keep)[0][lost]
+                dropped["pixel outside the lens model's invertible zone"] = ids[kk].tolist()
+                keep[kk] = False
+        idx = np.nonzero(keep)[0]
+        ids, uv, xn, X = ids[idx], uv[idx], xn[idx], X[idx]
     info: dict[str, Any] = {}
     if dropped:
         info["dropped"] = dropped
-    uniq, counts = np.unique(ids[idx], return_counts=True)
-    if np.any(counts > 1):
-        info["duplicate_ids"] = uniq[counts > 1].tolist()
     n = len(idx)
+    if len(set(ids.tolist())) < n:
+        uniq, counts = np.unique(ids, return_counts=True)
+        info["duplicate_ids"] = uniq[counts > 1].tolist()
     if n < min_leds:
         why = "; ".join(f"{k}: {v}" for k, v in dropped.items())
         raise Degenerate(f"{n} usable LED{'s' if n != 1 else ''} of {n0} detected; {solver} needs "
                          f"at least {min_leds}" + (f" (dropped — {why})" if why else ""))
-    Xk = X[idx]
     if check_collinear and n >= 2:
-        collinear_reason(Xk)
-    b = np.column_stack([xn[idx], np.ones(n)])
-    b /= np.linalg.norm(b, axis=1, keepdims=True)
-    return Prepared(ids[idx], uv[idx], xn[idx], b, Xk, idx, info)
+        collinear_reason(X)
+    return Prepared(ids, uv, X, idx, cam, info, xn)
 
 
 def collinear_reason(X: np.ndarray) -> None:
     """Raise :class:`Degenerate` when the points are coincident or on one line."""
-    c = X - X.mean(0)
-    s = np.linalg.svd(c, compute_uv=False)
+    c = X - X.sum(0) / len(X)
+    # singular values of the centred points from their 3×3 scatter
+    s = [math.sqrt(max(v, 0.0)) for v in sym3_eigenvalues(c.T @ c)]
     if s[0] < 1e-9:
         raise Degenerate("the LEDs' world positions coincide")
-    if len(s) < 2 or s[1] / s[0] < MIN_SPREAD:
-        raise Degenerate(f"the {len(X)} LEDs are collinear (spread ratio {s[1] / s[0] if len(s) > 1 else 0:.1e} "
+    if s[1] / s[0] < MIN_SPREAD:
+        raise Degenerate(f"the {len(X)} LEDs are collinear (spread ratio {s[1] / s[0]:.1e} "
                          f"< {MIN_SPREAD:g}): the camera could be anywhere on a circle about their line")
+
+
+def sym3_eigenvalues(M: np.ndarray) -> tuple[float, float, float]:
+    """Eigenvalues of a symmetric 3×3 matrix, largest first, in closed form (Smith 1961):
+    in plain floats, a tenth of the time ``np.linalg.eigvalsh`` takes for one small matrix."""
+    (a, b, c), (_, d, e), (_, _, f) = M.tolist()
+    q = (a + d + f) / 3.0
+    p1 = b * b + c * c + e * e
+    p2 = (a - q) ** 2 + (d - q) ** 2 + (f - q) ** 2 + 2.0 * p1
+    if p2 <= 1e-300:
+        return q, q, q
+    p = math.sqrt(p2 / 6.0)
+    # det((M − q I) / p) / 2, clipped against rounding
+    A, D, F = (a - q) / p, (d - q) / p, (f - q) / p
+    B, Cc, E = b / p, c / p, e / p
+    r = (A * (D * F - E * E) - B * (B * F - E * Cc) + Cc * (B * E - D * Cc)) / 2.0
+    phi = math.acos(min(1.0, max(-1.0, r))) / 3.0
+    l0 = q + 2.0 * p * math.cos(phi)
+    l2 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return l0, 3.0 * q - l0 - l2, l2
 
 
 def fail(reason: str, prep: Prepared | None = None, **info: Any) -> Estimate:
@@ -177,22 +226,23 @@ def angle_tolerance(camera: Camera, max_rms_px: float) -> float:
     return float(max_rms_px / np.sqrt(camera.fx * camera.fy))
 
 
-def check_pose(C: np.ndarray, R_wc: np.ndarray | None, bearings: np.ndarray, X: np.ndarray,
-               tol_rad: float | None) -> str | None:
-    """The reason the pose is impossible or does not explain the bearings, or None when it is fine."""
+def check_pose(C: np.ndarray, R_wc: np.ndarray | None, X: np.ndarray, bearings: np.ndarray | None = None,
+               tol_rad: float | None = None) -> str | None:
+    """The reason the pose is impossible or does not explain the bearings (when ``tol_rad`` is
+    given), or None when it is fine."""
     C = np.asarray(C, dtype=float)
-    if C.shape != (3,) or not np.all(np.isfinite(C)):
+    if C.shape != (3,) or not math.isfinite(float(C.sum())):
         return "the estimate is not a finite position"
-    zmin = float(np.min(X[:, 2]))
+    zmin = float(X[:, 2].min())
     if not C[2] < zmin:
         return (f"the estimate ({C[2]:.3f} m) is not below the LEDs ({zmin:.3f} m); LEDs face down, "
                 "so no camera there sees them")
     if R_wc is None:
         return None
-    if not np.all(np.isfinite(R_wc)):
+    if not math.isfinite(float(R_wc.sum())):
         return "the rotation is not finite"
-    depth = world_to_camera(X, R_wc, C)[:, 2]
-    if np.any(depth <= 0):
+    depth = (X - C) @ R_wc[:, 2]
+    if depth.min() <= 0:
         return (f"{int(np.sum(depth <= 0))} of {len(X)} LEDs would be behind the camera: "
                 "no proper rotation maps the bearings onto the LED directions")
     if tol_rad is not None:
@@ -283,9 +333,68 @@ def choose_root(cands: Sequence[tuple[np.ndarray, np.ndarray]], X: np.ndarray, *
 
 
 # ------------------------------------------------------------------------------ pixel-space LM
+def reprojection_errors(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.ndarray,
+                        C: np.ndarray) -> np.ndarray:
+    """Each point's reprojection error (px) at the pose (R_wc, C); infinite behind the camera."""
+    Xc = (X - C) @ R_wc
+    front = Xc[:, 2] > 1e-9
+    if front.all():
+        d = camera.project_cam(Xc) - uv
+        return np.sqrt((d * d).sum(1))
+    err = np.full(len(X), np.inf)
+    err[front] = np.hypot(*(camera.project_cam(Xc[front]) - uv[front]).T)
+    return err
+
+
+def rms(err: np.ndarray) -> float:
+    """The RMS of a few values (plain floats: for a handful, numpy's calls cost more than the sums)."""
+    e = err.tolist()
+    return math.sqrt(sum(x * x for x in e) / len(e)) if e else float("nan")
+
+
+_POSELIB_CAMERAS: "weakref.WeakKeyDictionary[Camera, poselib.Camera | None]" = weakref.WeakKeyDictionary()
+
+
+def poselib_camera(camera: Camera) -> "poselib.Camera | None":
+    """OpenCV's model as poselib's FULL_OPENCV (k4..k6 = 0); None for a skewed K, which it lacks."""
+    if camera not in _POSELIB_CAMERAS:
+        K, d = camera.K, camera.dist
+        _POSELIB_CAMERAS[camera] = None if K[0, 1] != 0 else poselib.Camera(
+            "FULL_OPENCV", [K[0, 0], K[1, 1], K[0, 2], K[1, 2], *d[:5], 0.0, 0.0, 0.0], camera.width, camera.height)
+    return _POSELIB_CAMERAS[camera]
+
+
 def refine_pose_pixels(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.ndarray, C: np.ndarray,
                        max_iter: int = 50) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """LM on the distorted-pixel reprojection error.  Returns (R_wc, C, rms_px, iterations)."""
+    """LM on the distorted-pixel reprojection error.  Returns (R_wc, C, rms_px, iterations).
+
+    poselib's compiled LM (about 10 µs) minimises the same cost as :func:`refine_pose_pixels_numpy`
+    (to 1e-10 m); where it stops without converging (a poor start, where its damping gives up
+    sooner) or the camera is skewed, the numpy LM runs from the same start instead."""
+    pc = poselib_camera(camera)
+    if pc is not None and len(X) >= 3:
+        m = X.mean(0)
+        pose = poselib.CameraPose()
+        pose.R = np.asarray(R_wc, dtype=float).T
+        pose.t = -pose.R @ (np.asarray(C, dtype=float) - m)
+        out, info = poselib.refine_absolute_pose(np.ascontiguousarray(uv, dtype=float), X - m, pose, pc,
+                                                 {**POSELIB_LM, "max_iterations": int(max_iter)})
+        if info["iterations"] < max_iter and math.isfinite(info["cost"]):
+            R = np.asarray(out.R).T
+            Cn = np.asarray(out.center()) + m
+            err = reprojection_errors(camera, X, uv, R, Cn)
+            if math.isfinite(err.max()):
+                return R, Cn, rms(err), int(info["iterations"])
+    return refine_pose_pixels_numpy(camera, X, uv, R_wc, C, max_iter)
+
+
+#: squared loss (poselib defaults to Cauchy) and tolerances that stop where the numpy LM does
+POSELIB_LM = {"loss_type": "TRIVIAL", "gradient_tol": 1e-12, "step_tol": 1e-12}
+
+
+def refine_pose_pixels_numpy(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.ndarray, C: np.ndarray,
+                             max_iter: int = 50) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """LM on the distorted-pixel reprojection error in numpy, with :meth:`Camera.pose_jacobian`."""
     R = np.asarray(R_wc, dtype=float).copy()
     C = np.asarray(C, dtype=float).copy()
 

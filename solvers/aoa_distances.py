@@ -100,7 +100,7 @@ class AoaDistances:
         R, C = procrustes(d[:, None] * b, X)
         info = {"iterations": nfev, "starts": len(starts), "cost": float(2 * best.cost),
                 "ranges_m": np.round(d, 9).tolist(), **rinfo}
-        why = cm.check_pose(C, R, b, X, cm.angle_tolerance(obs.camera, self.max_rms_px))
+        why = cm.check_pose(C, R, X, b, cm.angle_tolerance(obs.camera, self.max_rms_px))
         if why:
             return cm.fail(why, prep, **info)
         return cm.estimate(C, R, prep, **info)

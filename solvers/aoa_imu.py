@@ -72,7 +72,7 @@ class AoaImu:
         tol = (np.radians(self.max_miss_deg) if self.max_miss_deg is not None else
                3 * float(np.hypot(obs.imu.tilt_sigma_rad, obs.imu.yaw_sigma_rad))
                + cm.angle_tolerance(obs.camera, self.max_rms_px))
-        why = cm.check_pose(C, R, prep.bearings, X, None)
+        why = cm.check_pose(C, R, X)
         if why:
             return cm.fail(why, prep, **info)
         if rms > tol:

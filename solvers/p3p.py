@@ -1,12 +1,16 @@
 """Lambda Twist P3P (Persson and Nordberg, ECCV 2018) inside poselib's LO-RANSAC.
 
 Four or more LEDs: ``poselib.estimate_absolute_pose`` (P3P minimal samples, local optimisation,
-bundle refinement) on the undistorted normalised points (K = I) with an inlier threshold of
-``threshold_px`` pixels (divided by the mean focal length); a consensus needs at least 4 LEDs, since
-any 3 are explained exactly by some pose.  The inliers' pose is then refined by LM on the
-distorted-pixel reprojection error (``solvers._common.refine_pose_pixels``); LEDs whose refined
-residual exceeds the threshold are outliers (``info['outlier_ids']``: mislabelled or misdetected
-LEDs), and the refinement is repeated on the rest once.
+then LM on the inliers) in distorted pixels through the camera's own lens model (poselib's
+``FULL_OPENCV`` with k4..k6 = 0 is OpenCV's 5-coefficient model) with an inlier threshold of
+``threshold_px`` pixels and the squared loss: its answer is the pixel-space maximum-likelihood pose of
+the consensus, all in compiled code (about 20 µs of the solver's ~90).  A consensus needs at least
+4 LEDs, since any 3 are explained exactly by some pose.  Where poselib's inliers are not all the
+LEDs, or not exactly those within the threshold, the pose is refined on them by
+``solvers._common.refine_pose_pixels``; LEDs whose refined residual exceeds the threshold are
+outliers (``info['outlier_ids']``: mislabelled or misdetected LEDs), and the refinement is repeated
+on the rest.  (A skewed K, which poselib's camera models lack, runs RANSAC on normalised points and
+always refines.)
 
 Exactly 3 LEDs: all Lambda Twist roots; the shared rule (``solvers._common``) picks one; with
 ``use_imu`` (default) and an IMU prior in the frame it is the root whose gravity agrees best with the
@@ -23,8 +27,8 @@ from typing import ClassVar
 import numpy as np
 import poselib
 
-from benchmark.camera import world_to_camera
 from benchmark.records import Estimate, Observation
+from benchmark.scene import seed_int
 
 from . import _common as cm
 from . import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
@@ -40,7 +44,7 @@ class P3pLambdaTwist:
     inputs: ClassVar[str] = "bearings"
 
     threshold_px: float = 4.0
-    min_iterations: int = 100
+    min_iterations: int = 10
     max_iterations: int = 10000
     success_prob: float = 0.9999
     use_imu: bool = True
@@ -63,48 +67,55 @@ class P3pLambdaTwist:
             R, C, rms, it = cm.refine_pose_pixels(cam, prep.X, prep.uv, R, C)
             return self._finish(prep, C, R, rms, {"iterations": it, "inliers": 3, **rinfo})
 
-        g = cm.frame_rng(self.seed, self.name, obs.frame_id)
-        f = float(np.sqrt(cam.fx * cam.fy))
-        m = prep.X.mean(0)
-        ransac = {"max_reproj_error": self.threshold_px / f, "seed": int(g.integers(0, 2 ** 31 - 1)),
+        m = prep.X.sum(0) / len(prep)
+        pc = cm.poselib_camera(cam)
+        ransac = {"seed": seed_int(self.seed, "solver", self.name, str(obs.frame_id)),
                   "min_iterations": self.min_iterations, "max_iterations": self.max_iterations,
                   "success_prob": self.success_prob}
-        pose, rinfo = poselib.estimate_absolute_pose(
-            np.ascontiguousarray(prep.xn), np.ascontiguousarray(prep.X - m),
-            {"model": "PINHOLE", "width": cam.width, "height": cam.height, "params": [1.0, 1.0, 0.0, 0.0]},
-            ransac, {})
-        inl = np.asarray(rinfo.get("inliers", []), dtype=bool)
-        info = {"ransac_iterations": int(rinfo.get("iterations", 0)),
-                "ransac_inliers": int(inl.sum()) if inl.size == len(prep) else 0}
-        if inl.size != len(prep) or inl.sum() < 4:
-            # with few LEDs every 3-LED sample can be too noisy to predict the others within the
-            # threshold: judge the consensus after refining on all of them instead
-            inl = np.ones(len(prep), dtype=bool)
-        R = np.asarray(pose.R).T.copy()
+        if pc is not None:
+            # in distorted pixels through the real lens, with poselib's final LM on the inliers in the
+            # squared loss: the pixel-space maximum-likelihood pose of the consensus, all compiled
+            ransac["max_reproj_error"] = self.threshold_px
+            pose, rinfo = poselib.estimate_absolute_pose(prep.uv, prep.X - m, pc, ransac, cm.POSELIB_LM)
+        else:   # a skewed K, which poselib's models lack: normalised points, refined below
+            ransac["max_reproj_error"] = self.threshold_px / float(np.sqrt(cam.fx * cam.fy))
+            pose, rinfo = poselib.estimate_absolute_pose(
+                np.ascontiguousarray(prep.xn), prep.X - m,
+                {"model": "PINHOLE", "width": cam.width, "height": cam.height, "params": [1.0, 1.0, 0.0, 0.0]},
+                ransac, {})
+        inliers = rinfo.get("inliers", [])
+        n_in = sum(inliers) if len(inliers) == len(prep) else 0
+        info = {"ransac_iterations": int(rinfo.get("iterations", 0)), "ransac_inliers": n_in}
+        R = np.asarray(pose.R).T
         C = np.asarray(pose.center()) + m
+        err = cm.reprojection_errors(cam, prep.X, prep.uv, R, C)
+        if pc is not None and n_in == len(prep) and (err <= self.threshold_px).all():
+            # every LED an inlier of poselib's pose, which is then the refinement's fixed point (the
+            # loop below would refine on all of them and stop)
+            info.update(iterations=0, inliers=n_in, outlier_ids=[])
+            return self._finish(prep, C, R, cm.rms(err), info)
+        inl = np.array(inliers, dtype=bool) if n_in >= 4 else np.ones(len(prep), dtype=bool)
+        # with few LEDs every 3-LED sample can be too noisy to predict the others within the
+        # threshold: then judge the consensus after refining on all of them
         it_total = 0
         for _ in range(4):
             R, C, rms, it = cm.refine_pose_pixels(cam, prep.X[inl], prep.uv[inl], R, C)
             it_total += it
-            Xc = world_to_camera(prep.X, R, C)
-            err = np.full(len(prep), np.inf)
-            front = Xc[:, 2] > 0
-            err[front] = np.linalg.norm(cam.project_cam(Xc[front]) - prep.uv[front], axis=1)
-            new = err <= self.threshold_px
+            new = cm.reprojection_errors(cam, prep.X, prep.uv, R, C) <= self.threshold_px
             if np.array_equal(new, inl) or new.sum() < 4:
                 inl = new if new.sum() < 4 else inl
                 break
             inl = new               # the set changed: refine on it again
-        if inl.sum() < 4:
-            return cm.fail(f"no consensus: the best pose explains {int(inl.sum())} of {len(prep)} LEDs within "
+        n_final = int(inl.sum())
+        if n_final < 4:
+            return cm.fail(f"no consensus: the best pose explains {n_final} of {len(prep)} LEDs within "
                            f"{self.threshold_px:g} px (at least 4 needed)", prep, **info)
-        info.update(iterations=it_total, inliers=int(inl.sum()),
-                    outlier_ids=prep.ids[~inl].tolist())
-        return self._finish(prep.take(np.nonzero(inl)[0]), C, R, rms, info, prep.info)
+        info.update(iterations=it_total, inliers=n_final, outlier_ids=prep.ids[~inl].tolist())
+        return self._finish(prep if n_final == len(prep) else prep.take(np.nonzero(inl)[0]), C, R, rms, info)
 
-    def _finish(self, prep, C, R, rms, info, prep_info=None) -> Estimate:
+    def _finish(self, prep, C, R, rms, info) -> Estimate:
         info["residual_px"] = rms
-        why = cm.check_pose(C, R, prep.bearings, prep.X, None)
+        why = cm.check_pose(C, R, prep.X)
         if why:
             return cm.fail(why, prep, **info)
         if not rms <= self.max_rms_px:

@@ -18,6 +18,7 @@ exceeds it fails: a mislabelled LED, not noise), ``max_iter`` of the refinement.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -28,6 +29,11 @@ from benchmark.records import Estimate, Observation
 
 from . import _common as cm
 from . import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
+
+
+#: K of the undistorted normalised points
+_I3 = np.eye(3)
+_I3.flags.writeable = False
 
 
 @dataclass
@@ -42,27 +48,28 @@ class _OpenCvPnp:
 
     def _raw(self, Xw: np.ndarray, xn: np.ndarray) -> tuple[np.ndarray, np.ndarray] | str:
         """OpenCV's pose (C, R_wc) or the reason it gave none."""
-        m = Xw.mean(0)
-        Q = np.eye(3)
+        m = Xw.sum(0) / len(Xw)
+        obj = Xw - m
+        Q = None
         if self.planar_only:
-            _, s, Vt = np.linalg.svd(Xw - m)
+            _, s, Vt = np.linalg.svd(obj)
             if s[2] > 1e-6 * max(s[0], 1e-12):
                 return "IPPE needs coplanar LEDs"
             Q = Vt.T
             if np.linalg.det(Q) < 0:
                 Q[:, 2] *= -1
-        obj = np.ascontiguousarray((Xw - m) @ Q)
-        img = np.ascontiguousarray(xn.reshape(-1, 1, 2))
+            obj = obj @ Q
         try:
-            ok, rvec, tvec = cv2.solvePnP(obj, img, np.eye(3), None, flags=self.flag)
+            ok, rvec, tvec = cv2.solvePnP(obj, xn.reshape(-1, 1, 2), _I3, None, flags=self.flag)
         except cv2.error as e:
             return "OpenCV: " + str(e).strip().splitlines()[-1][:200]
-        if not ok or rvec is None or not np.all(np.isfinite(rvec)) or not np.all(np.isfinite(tvec)):
+        if not ok or rvec is None or not math.isfinite(float(rvec.sum() + tvec.sum())):
             return "OpenCV found no pose"
-        R_obj, _ = cv2.Rodrigues(rvec)         # object frame → camera
-        R_cw = R_obj @ Q.T
-        C = m + Q @ (-R_obj.T @ tvec.ravel())  # camera centre: object frame → world
-        return C, R_cw.T
+        R_obj = cv2.Rodrigues(rvec)[0]          # object frame → camera
+        C_obj = -R_obj.T @ tvec.ravel()         # camera centre, object frame
+        if Q is None:
+            return m + C_obj, R_obj.T
+        return m + Q @ C_obj, Q @ R_obj.T       # object frame → world
 
     def solve(self, obs: Observation) -> Estimate:
         try:
@@ -91,7 +98,7 @@ class _OpenCvPnp:
             rms = float(np.sqrt(np.mean(((obs.camera.project_cam(Xc) - prep.uv) ** 2).sum(1)))) \
                 if np.all(Xc[:, 2] > 0) else float("inf")
         info.update(iterations=it, residual_px=rms, **rootinfo)
-        why = cm.check_pose(C, R, prep.bearings, prep.X, None)
+        why = cm.check_pose(C, R, prep.X)
         if why:
             return cm.fail(why, prep, **info)
         if not rms <= self.max_rms_px:

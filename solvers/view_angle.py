@@ -138,7 +138,7 @@ class _VaBase:
             return cm.fail("the minimum lies on or outside the search box: no position in the room "
                            "below the LEDs explains the view angles", prep, **info,
                            position_found=np.round(C, 6).tolist())
-        why = cm.check_pose(C, R, prep.bearings, prep.X, cm.angle_tolerance(obs.camera, self.max_rms_px))
+        why = cm.check_pose(C, R, prep.X, prep.bearings, cm.angle_tolerance(obs.camera, self.max_rms_px))
         if why:
             return cm.fail(why, prep, **info)
         return cm.estimate(C, R, prep, **info)

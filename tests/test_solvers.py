@@ -12,6 +12,7 @@ from benchmark.geometry import (LedMap, imu_from_rotation, phone_rotation, rot_x
                                 simulate_imu, Pose)
 from benchmark.records import Detections, ImuPrior, Observation
 from benchmark.scene import led_radiance, load_scene
+from solvers import _common as cm
 from solvers import BUILTINS, INPUTS, SolverError, available_solvers, load_solver, make_solver
 from solvers.ica import IcaParams, ica_minimize
 
@@ -272,6 +273,60 @@ def test_a_mislabelled_led_among_seven_is_survived_by_ransac_and_refused_by_the_
         for name in [n for n in ALL if n != "rss_trilateration"]:
             r = _solver(name).solve(bad)
             assert not r.ok or np.linalg.norm(r.position_m - C) < 0.05, (name, r.position_m, C, r.info)
+
+
+# ------------------------------------------------------------------- compiled refinement (poselib)
+_TANGENTIAL = Camera(CAMERAS["distorted"].K, np.array([0.06, -0.12, 0.004, -0.003, 0.05]),
+                     CAMERAS["distorted"].width, CAMERAS["distorted"].height)
+
+
+@pytest.mark.parametrize("camname", [*CAMERAS, "tangential"])
+def test_poselib_camera_projects_exactly_as_the_camera_model(camname):
+    cam = _TANGENTIAL if camname == "tangential" else CAMERAS[camname]
+    g = np.random.default_rng(21)
+    Xc = np.column_stack([g.uniform(-0.6, 0.6, (200, 2)), np.ones(200)])
+    pl = cm.poselib_camera(cam)
+    uv = np.asarray(pl.project(Xc[:, :2]))
+    assert np.abs(uv - cam.project_cam(Xc)).max() < 1e-9
+
+
+@pytest.mark.parametrize("camname", list(CAMERAS))
+def test_compiled_refinement_reaches_the_numpy_lm_minimum(camname):
+    """poselib's LM and the numpy LM minimise the same pixel cost from a perturbed start: same pose
+    to 1e-8 m, same RMS; a skewed K, which poselib lacks, takes the numpy path."""
+    cam = CAMERAS[camname]
+    g = np.random.default_rng(22)
+    for k in range(10):
+        C, R, vis = random_pose(g, cam, 5)
+        X = LEDS.lookup(vis)
+        uv = cam.project(X, R, C) + g.normal(0, 0.3, (len(vis), 2))
+        R0 = R @ rot_x(0.02)
+        C0 = C + g.normal(0, 0.02, 3)
+        Ra, Ca, ra, _ = cm.refine_pose_pixels(cam, X, uv, R0, C0)
+        Rb, Cb, rb, _ = cm.refine_pose_pixels_numpy(cam, X, uv, R0, C0)
+        assert np.linalg.norm(Ca - Cb) < 1e-8 and np.abs(Ra - Rb).max() < 1e-8 and abs(ra - rb) < 1e-9, k
+    skewed = Camera(cam.K + np.array([[0, 2.0, 0], [0, 0, 0], [0, 0, 0]]), cam.dist, cam.width, cam.height)
+    assert cm.poselib_camera(skewed) is None
+
+
+def test_closed_form_eigenvalues_match_lapack():
+    g = np.random.default_rng(23)
+    for k in range(500):
+        A = g.normal(size=(int(g.integers(2, 9)), 3)) * g.choice([1e-3, 1.0, 10.0], 3)
+        if k % 3 == 0:
+            A[:, 2] = 0.0                       # coplanar, as ceiling LEDs are
+        c = A - A.mean(0)
+        M = c.T @ c
+        ref = np.linalg.eigvalsh(M)[::-1]
+        assert np.abs(np.array(cm.sym3_eigenvalues(M)) - ref).max() <= 1e-8 * ref[0], k
+    assert cm.sym3_eigenvalues(np.zeros((3, 3))) == (0.0, 0.0, 0.0)
+
+
+def test_led_map_lookup_gives_nan_for_ids_not_on_it():
+    m = LedMap(np.array([5, 2, 9]), np.arange(9.0).reshape(3, 3), np.ones(3), np.zeros(3))
+    out = m.lookup(np.array([2, 9, 5, -1, 7, 100]))
+    assert np.array_equal(out[:3], [[3, 4, 5], [6, 7, 8], [0, 1, 2]]) and np.isnan(out[3:]).all()
+    assert np.isnan(LedMap(np.zeros(0, int), np.zeros((0, 3)), np.zeros(0), np.zeros(0)).lookup([1])).all()
 
 
 # ------------------------------------------------------------------------------------- ICA
