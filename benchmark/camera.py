@@ -79,10 +79,18 @@ class Camera:
 
     # ------------------------------------------------------------------------------- projection
     @cached_property
+    def dist5(self) -> np.ndarray:
+        """The distortion as exactly five float64 coefficients k1 k2 p1 p2 k3 (missing ones 0)."""
+        d = np.zeros(5)
+        dd = np.asarray(self.dist, dtype=float).ravel()[:5]
+        d[: dd.size] = dd
+        return d
+
+    @cached_property
     def _lens(self) -> tuple[float, float, float, float, float] | None:
         """The distortion coefficients as floats, or None for a distortion-free lens (the
         projection's hot path then skips the polynomial)."""
-        return tuple(float(c) for c in self.dist) if np.any(self.dist) else None
+        return tuple(float(c) for c in self.dist5) if np.any(self.dist5) else None
 
     def distort(self, xn: np.ndarray) -> np.ndarray:
         """Normalised undistorted (x, y) → normalised distorted (x_d, y_d)."""

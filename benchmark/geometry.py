@@ -42,7 +42,7 @@ class LedMap:
         return self.positions[int(np.nonzero(self.ids == led_id)[0][0])]
 
     @cached_property
-    def _row_of_id(self) -> np.ndarray:
+    def row_of_id(self) -> np.ndarray:
         """Row of each id (−1 where none): solvers look ids up once a frame, so this is built once."""
         ids = np.asarray(self.ids, dtype=np.int64)
         if ids.max(initial=0) > 10_000_000:
@@ -53,7 +53,7 @@ class LedMap:
 
     def lookup(self, led_ids: np.ndarray) -> np.ndarray:
         """World positions of ``led_ids`` (N, 3); NaN for ids not on the map."""
-        table = self._row_of_id
+        table = self.row_of_id
         led_ids = np.asarray(led_ids, dtype=np.int64).ravel()
         if len(self.positions) == 0:
             return np.full((len(led_ids), 3), np.nan)

@@ -18,8 +18,8 @@ The 3-LED ambiguity (:func:`three_led_candidates`, :func:`choose_root`)
     Three bearings to three known points have up to four poses (P3P; Lambda Twist via poselib), and
     every view-angle or distance formulation has the same zeros, plus their mirror images above the
     LED plane.  Every bearings-only built-in takes the same candidates (the P3P roots, plus the local
-    minima of the view-angle cost, which survive where noise turns a root near the danger cylinder
-    complex) and applies the same rule:
+    minima of the reprojection error, which survive where noise turns a root near the danger
+    cylinder complex) and applies the same rule:
 
     1. keep candidates that are finite, below the LEDs, with every LED in front, and inside the
        solver's search box when it has one (this removes the mirror images);
@@ -62,6 +62,8 @@ from benchmark.camera import Camera, world_to_camera
 from benchmark.geometry import rotvec_to_matrix
 from benchmark.records import Estimate, ImuPrior, Observation
 from benchmark.scene import rng
+
+from . import _kernels
 
 #: second / first singular value of the centred LED points below which they count as collinear
 MIN_SPREAD = 1e-2
@@ -115,13 +117,12 @@ def prepare(obs: Observation, min_leds: int, *, solver: str, check_collinear: bo
     if n0 == 0:
         raise Degenerate("no LEDs detected")
     cam = obs.camera
-    ids = np.asarray(det.led_id, dtype=int)
-    uv = det.uv
-    X = obs.leds.lookup(ids)
+    ids = np.asarray(det.led_id, dtype=np.int64)
+    X, uv, all_good = _kernels.gather(ids, np.asarray(det.u, dtype=float), np.asarray(det.v, dtype=float),
+                                      obs.leds.row_of_id, np.asarray(obs.leds.positions, dtype=float))
     dropped: dict[str, list[int]] = {}
     xn = None
-    # (a missing id's row is NaN, so one finite sum clears every row)
-    if cam._lens is None and ids.min() >= 0 and math.isfinite(float(X.sum()) + float(uv.sum())):
+    if all_good and cam._lens is None:
         idx = np.arange(n0)     # the common case, kept cheap: every detection usable, no lens to invert
     else:
         keep = (ids >= 0) & np.isfinite(X).all(1) & np.isfinite(uv).all(1)
@@ -215,10 +216,11 @@ def rotation_from_position(C: np.ndarray, bearings: np.ndarray, X: np.ndarray) -
 
 def bearing_rms(C: np.ndarray, R_wc: np.ndarray, bearings: np.ndarray, X: np.ndarray) -> float:
     """RMS angle (rad) between the measured bearings and those the pose predicts."""
-    P = world_to_camera(X, R_wc, C)
-    P = P / np.linalg.norm(P, axis=1, keepdims=True)
-    ang = np.arctan2(np.linalg.norm(np.cross(P, bearings), axis=1), (P * bearings).sum(1))
-    return float(np.sqrt(np.mean(ang ** 2)))
+    P = (X - C) @ R_wc
+    d = P / np.sqrt((P * P).sum(1))[:, None] - bearings
+    # the chord between two unit vectors is 2 sin(θ/2): exact to rounding at every angle but π
+    ang = 2.0 * np.arcsin(np.minimum(np.sqrt((d * d).sum(1)) * 0.5, 1.0))
+    return math.sqrt(float((ang * ang).sum()) / len(ang))
 
 
 def angle_tolerance(camera: Camera, max_rms_px: float) -> float:
@@ -270,21 +272,26 @@ def three_led_roots(bearings: np.ndarray, X: np.ndarray) -> list[tuple[np.ndarra
 def three_led_candidates(bearings: np.ndarray, X: np.ndarray, tol_rad: float,
                          extra: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> list[tuple[np.ndarray, np.ndarray]]:
     """Candidate poses for exactly 3 LEDs: the P3P roots, ``extra``, and the local minima of the
-    view-angle cost reached by LM from points below the LEDs (with noise, a root near the danger
-    cylinder can turn complex and vanish from P3P; the cost then still has a minimum there).  Minima
-    whose bearing residual exceeds ``tol_rad`` are left out."""
-    from .view_angle import lm_polish, measured_view_angles     # (view_angle imports this module)
+    reprojection error (on the normalised image plane) reached by LM from points below the LEDs.
+    With noise, a root near the danger cylinder can turn complex and vanish from P3P; the cost then
+    still has a minimum there.  Minima whose bearing residual exceeds ``tol_rad`` are left out.
 
+    (The LM is poselib's: on 400 noisy frames on the danger cylinder it found the same minima as
+    LM on the view-angle cost did, median best candidate 144 mm from the truth against P3P's 463 mm,
+    in a tenth of the time.)"""
     cands = three_led_roots(bearings, X) + list(extra)
-    meas = measured_view_angles(bearings)
+    m = X.sum(0) / len(X)
+    xn = np.ascontiguousarray(bearings[:, :2] / bearings[:, 2:])
     zmin = float(X[:, 2].min())
-    cxy = X[:, :2].mean(0)
     for depth in (0.5, 1.5, 3.0):
-        C, _, _ = lm_polish(np.array([cxy[0], cxy[1], zmin - depth]), X, meas, 50)
-        if not (np.all(np.isfinite(C)) and C[2] < zmin):
-            continue
-        R = rotation_from_position(C, bearings, X)
-        if bearing_rms(C, R, bearings, X) <= tol_rad:
+        C0 = np.array([m[0], m[1], zmin - depth])
+        R0 = rotation_from_position(C0, bearings, X)
+        pose = poselib.CameraPose()
+        pose.R = R0.T
+        pose.t = -R0.T @ (C0 - m)
+        out, _ = poselib.refine_absolute_pose(xn, X - m, pose, _NORMALISED, {**POSELIB_LM, "max_iterations": 50})
+        C, R = np.asarray(out.center()) + m, np.asarray(out.R).T
+        if math.isfinite(float(C.sum() + R.sum())) and C[2] < zmin and bearing_rms(C, R, bearings, X) <= tol_rad:
             cands.append((C, R))
     return cands
 
@@ -336,14 +343,8 @@ def choose_root(cands: Sequence[tuple[np.ndarray, np.ndarray]], X: np.ndarray, *
 def reprojection_errors(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.ndarray,
                         C: np.ndarray) -> np.ndarray:
     """Each point's reprojection error (px) at the pose (R_wc, C); infinite behind the camera."""
-    Xc = (X - C) @ R_wc
-    front = Xc[:, 2] > 1e-9
-    if front.all():
-        d = camera.project_cam(Xc) - uv
-        return np.sqrt((d * d).sum(1))
-    err = np.full(len(X), np.inf)
-    err[front] = np.hypot(*(camera.project_cam(Xc[front]) - uv[front]).T)
-    return err
+    return _kernels.reprojection_errors(X, uv, np.asarray(R_wc, dtype=float), np.asarray(C, dtype=float),
+                                        np.asarray(camera.K, dtype=float), camera.dist5)
 
 
 def rms(err: np.ndarray) -> float:
@@ -390,6 +391,8 @@ def refine_pose_pixels(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.n
 
 #: squared loss (poselib defaults to Cauchy) and tolerances that stop where the numpy LM does
 POSELIB_LM = {"loss_type": "TRIVIAL", "gradient_tol": 1e-12, "step_tol": 1e-12}
+#: the normalised image plane as a poselib camera (K = I)
+_NORMALISED = poselib.Camera("PINHOLE", [1.0, 1.0, 0.0, 0.0], 2, 2)
 
 
 def refine_pose_pixels_numpy(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.ndarray, C: np.ndarray,

@@ -173,8 +173,8 @@ class VaIca(_VaBase):
 
     Exactly 3 LEDs: the cost then has up to four zeros below the LEDs (the P3P roots), all equally
     good to the ICA, which lands on one depending on its seed.  The solver lists the candidates (the
-    closed-form P3P roots, the cost's local minima reached by LM from below the LEDs, and the ICA's
-    own zero) and returns the one the shared rule picks
+    closed-form P3P roots, the reprojection error's local minima reached by LM from below the LEDs,
+    and the ICA's own zero) and returns the one the shared rule picks
     (``solvers._common``: the most upright camera); ``info['ica_root']`` says which zero the ICA
     itself had found.
     """

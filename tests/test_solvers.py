@@ -309,6 +309,36 @@ def test_compiled_refinement_reaches_the_numpy_lm_minimum(camname):
     assert cm.poselib_camera(skewed) is None
 
 
+@pytest.mark.parametrize("camname", [*CAMERAS, "tangential", "skewed"])
+def test_compiled_reprojection_errors_match_the_camera_model(camname):
+    cam = {"tangential": _TANGENTIAL, "skewed": Camera(_TANGENTIAL.K + [[0, 3.0, 0], [0, 0, 0], [0, 0, 0]],
+                                                       _TANGENTIAL.dist, 100, 100)}.get(camname) or CAMERAS[camname]
+    g = np.random.default_rng(24)
+    C, R, vis = random_pose(g, CAMERAS["paper"], 4)
+    X = LEDS.positions
+    uv = cam.project(X, R, C) + g.normal(0, 0.5, (len(X), 2))
+    Xc = world_to_camera(X, R, C)
+    ref = np.where(Xc[:, 2] > 1e-9, np.linalg.norm(cam.project_cam(Xc) - uv, axis=1), np.inf)
+    err = cm.reprojection_errors(cam, X, uv, R, C)
+    assert np.allclose(err, ref, rtol=1e-12, atol=1e-9)
+    behind = C + np.array([0.0, 0.0, 5.0])            # every LED behind a camera above the ceiling
+    assert np.isinf(cm.reprojection_errors(cam, X, uv, R, behind)).all()
+
+
+def test_gathered_points_are_the_map_lookup():
+    from solvers import _kernels
+    ids = np.array([2, 9, 5, -1, 7, 100, 0])
+    m = LedMap(np.array([5, 2, 9, 0]), np.arange(12.0).reshape(4, 3), np.ones(4), np.zeros(4))
+    u, v = np.arange(7.0), -np.arange(7.0)
+    X, uv, good = _kernels.gather(ids, u, v, m.row_of_id, m.positions)
+    assert np.array_equal(X, m.lookup(ids), equal_nan=True) and np.array_equal(uv, np.column_stack([u, v]))
+    assert not good
+    X, uv, good = _kernels.gather(ids[[0, 1, 2, 6]], u[:4], v[:4], m.row_of_id, m.positions)
+    assert good
+    u[1] = np.nan
+    assert not _kernels.gather(ids[[0, 1, 2, 6]], u[:4], v[:4], m.row_of_id, m.positions)[2]
+
+
 def test_closed_form_eigenvalues_match_lapack():
     g = np.random.default_rng(23)
     for k in range(500):
