@@ -339,6 +339,30 @@ def test_gathered_points_are_the_map_lookup():
     assert not _kernels.gather(ids[[0, 1, 2, 6]], u[:4], v[:4], m.row_of_id, m.positions)[2]
 
 
+def test_three_led_candidates_recover_roots_that_noise_removed_from_p3p():
+    """On the danger cylinder (the vertical cylinder through the three LEDs) two P3P roots merge,
+    and noise turns them complex: P3P alone then has no root near the truth.  The reprojection
+    error still has a minimum there, which the candidates' LM finds."""
+    cam = CAMERAS["paper"]
+    X = np.array([[0.5, 0.5, 2.4], [1.5, 0.6, 2.4], [0.9, 1.5, 2.4]])
+    a, b, c = X[:, :2]
+    M = 2 * np.array([b - a, c - a])
+    centre = np.linalg.solve(M, [b @ b - a @ a, c @ c - a @ a])
+    r = np.linalg.norm(a - centre)
+    g = np.random.default_rng(25)
+    tol = cm.angle_tolerance(cam, 5.0)
+    p3p_err, cand_err = [], []
+    for _ in range(40):
+        t = g.uniform(0, 2 * np.pi)
+        C = np.array([*(centre + r * np.array([np.cos(t), np.sin(t)])), g.uniform(0.0, 1.2)])
+        uv = cam.project(X, np.eye(3), C) + g.normal(0, 0.5, (3, 2))
+        bear = cam.bearings(uv)
+        best = lambda cands: min(np.linalg.norm(p - C) for p, _ in cands)  # noqa: E731
+        p3p_err.append(best(cm.three_led_roots(bear, X)))
+        cand_err.append(best(cm.three_led_candidates(bear, X, tol)))
+    assert np.median(cand_err) < 0.5 * np.median(p3p_err), (np.median(cand_err), np.median(p3p_err))
+
+
 def test_closed_form_eigenvalues_match_lapack():
     g = np.random.default_rng(23)
     for k in range(500):
