@@ -180,7 +180,7 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
                 _stage_stats[k] += v
         return data
 
-    # numpy, cv2 and the noise kernel (Dr.Jit) release the GIL (the PNG deflate does not): the
+    # numpy, cv2, the noise kernel (Dr.Jit) and the PNG deflate (ISA-L) release the GIL: the
     # frames of a pose run in threads
     n = max(1, min(len(frames), apply_drjit_threads() or os.cpu_count() or 1))
     if n == 1:

@@ -551,12 +551,9 @@ def png_bytes(img: np.ndarray) -> bytes:
 
     Why ISA-L: on a noisy 12.8 MP 16-bit frame its level 1 is the fastest deflate at a near-best
     size (measured: ISA-L 54 ms, 4.4 MB; libdeflate level 1 84 ms, 3.9 MB; zlib level 1, as
-    OpenCV writes PNGs, 168 ms, 4.3 MB; zlib-ng level 1 72 ms, 7.7 MB).  It holds the GIL, but a
-    frame's other stages (composition, the noise kernel) release it, so the frames of a pose still
-    overlap in threads.  (Row filters do not pay on sensor noise.)  Deterministic: same pixels,
-    same bytes."""
-    import zlib
-
+    OpenCV writes PNGs, 168 ms, 4.3 MB; zlib-ng level 1 72 ms, 7.7 MB).  It releases the GIL
+    (two frames deflate in two threads in about the time of one), so the frames of a pose overlap
+    in threads.  (Row filters do not pay on sensor noise.)  Deterministic: same pixels, same bytes."""
     from isal import isal_zlib
 
     img = np.asarray(img)
@@ -569,14 +566,15 @@ def png_bytes(img: np.ndarray) -> bytes:
     raw[:, 1:].view(">u2" if img.itemsize == 2 else np.uint8)[:] = row   # PNG is big-endian
     idat = isal_zlib.compress(raw, PNG_DEFLATE_LEVEL)              # zlib stream
 
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (len(data).to_bytes(4, "big") + kind + data
-                + zlib.crc32(data, zlib.crc32(kind)).to_bytes(4, "big"))
+    def chunk(kind: bytes, data: bytes) -> list[bytes]:
+        # (parts, joined once below: the IDAT is megabytes; ISA-L's CRC is 5x zlib's)
+        return [len(data).to_bytes(4, "big"), kind, data,
+                isal_zlib.crc32(data, isal_zlib.crc32(kind)).to_bytes(4, "big")]
 
     ihdr = (W.to_bytes(4, "big") + H.to_bytes(4, "big")
             + bytes([8 * img.itemsize, 0 if img.ndim == 2 else 2, 0, 0, 0]))
-    return b"".join([b"\x89PNG\r\n\x1a\n", chunk(b"IHDR", ihdr), chunk(b"IDAT", idat),
-                     chunk(b"IEND", b"")])
+    return b"".join([b"\x89PNG\r\n\x1a\n", *chunk(b"IHDR", ihdr), *chunk(b"IDAT", idat),
+                     *chunk(b"IEND", b"")])
 
 
 def decode(data: bytes | bytearray | str | Path) -> np.ndarray:
