@@ -37,9 +37,7 @@ class Camera:
         pw, ph = (p * 1e-3 for p in spec.pixel_size_mm)
         f = spec.focal_length_mm * 1e-3
         cx0, cy0 = spec.principal_point_px if spec.principal_point_px is not None else ((w0 - 1) / 2, (h0 - 1) / 2)
-        K = np.array([[f / pw * sx, 0.0, (cx0 + 0.5) * sx - 0.5],
-                      [0.0, f / ph * sy, (cy0 + 0.5) * sy - 0.5],
-                      [0.0, 0.0, 1.0]])
+        K = scaled_intrinsics(np.array([[f / pw, 0.0, cx0], [0.0, f / ph, cy0], [0.0, 0.0, 1.0]]), sx, sy)
         row_time = spec.sensor.row_time_s / (sy if spec.sensor.readout == "rows" else sx)
         return cls(K=K, dist=spec.distortion.as_array(), width=w, height=h, row_time_s=row_time,
                    name=spec.name, pixel_size_m=(pw / sx, ph / sy))
@@ -224,6 +222,19 @@ class Camera:
         u, v = np.meshgrid(np.arange(self.width, dtype=float), np.arange(self.height, dtype=float))
         xn = self.undistort_normalized(np.stack([u, v], axis=-1))
         return (1.0 / np.sqrt(1.0 + (xn ** 2).sum(-1))).astype(np.float32)
+
+
+def scaled_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """K of the same camera's image resized by (sx, sy).  OpenCV pixel coordinates map as
+    ``u' = (u + 0.5) sx − 0.5`` (pixel edges, not centres, scale), so the focal lengths (and skew)
+    scale by the factors and the principal point by the same affine map."""
+    K = np.asarray(K, dtype=float)
+    out = K.copy()
+    out[0, :2] = K[0, :2] * sx
+    out[1, :2] = K[1, :2] * sy
+    out[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+    out[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+    return out
 
 
 def world_to_camera(Xw: np.ndarray, R_wc: np.ndarray, C: np.ndarray) -> np.ndarray:

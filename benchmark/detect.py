@@ -61,7 +61,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares, linear_sum_assignment
 
-from .camera import Camera
+from .camera import Camera, scaled_intrinsics
 from .geometry import LedMap
 from .occ import decode_frequency, decode_ook
 from .records import Detections
@@ -1189,28 +1189,30 @@ def camera_for_image(cam: Camera, w: int, h: int, what: str) -> Camera:
     """The camera as it took a ``w`` × ``h`` image: itself; transposed (a portrait photo from a
     landscape calibration: its stripes run the other way, which detection finds by itself); or
     scaled (a downsized photo: each of its lines spans several sensor lines, so their time
-    grows with it).  Anything else is refused with ``what``."""
+    grows with it), or both.  Anything else is refused with ``what``.  One note says which."""
     import sys
 
     if (w, h) == (cam.width, cam.height):
         return cam
-    if (w, h) == (cam.height, cam.width):
-        print(f"note: {what}: taking it as the same camera turned by 90 degrees", file=sys.stderr)
-        K = np.array([[cam.fy, 0, cam.K[1, 2]], [0, cam.fx, cam.K[0, 2]], [0, 0, 1]])
-        k1, k2, p1, p2, k3 = cam.dist
-        return Camera(K=K, dist=np.array([k1, k2, p2, p1, k3]), width=w, height=h,
-                      row_time_s=cam.row_time_s, name=cam.name)
-    for W0, H0 in ((cam.width, cam.height), (cam.height, cam.width)):
-        s = w / W0
-        if abs(h / H0 - s) <= 0.01 * s:
-            print(f"note: {what}: taking it as the camera's image scaled by {s:.4g}", file=sys.stderr)
-            c = cam if (W0, H0) == (cam.width, cam.height) else camera_for_image(cam, W0, H0, what)
-            K = c.K.copy()
-            K[:2, :2] *= s
-            K[:2, 2] = (K[:2, 2] + 0.5) * s - 0.5        # pixel centres at integers, both sizes
-            return Camera(K=K, dist=c.dist.copy(), width=w, height=h, row_time_s=c.row_time_s / s,
-                          name=c.name)
+    for turn in (False, True):
+        c = _turned(cam) if turn else cam
+        s = w / c.width
+        if abs(h / c.height - s) <= 0.01 * s:
+            how = " and ".join(["turned by 90 degrees"] * turn + [f"scaled by {s:.4g}"] * (abs(s - 1) > 1e-12))
+            print(f"note: {what}: taking it as the camera's image {how}", file=sys.stderr)
+            if abs(s - 1) <= 1e-12:
+                return c
+            return Camera(K=scaled_intrinsics(c.K, s, s), dist=c.dist.copy(), width=w, height=h,
+                          row_time_s=c.row_time_s / s, name=c.name)
     raise ValueError(f"{what} (not the same camera, turned or scaled; give its own camera.json)")
+
+
+def _turned(cam: Camera) -> Camera:
+    """The same camera turned by 90 degrees (x and y, and so p1 and p2, swap)."""
+    K = np.array([[cam.fy, 0, cam.K[1, 2]], [0, cam.fx, cam.K[0, 2]], [0, 0, 1]])
+    k1, k2, p1, p2, k3 = cam.dist5
+    return Camera(K=K, dist=np.array([k1, k2, p2, p1, k3]), width=cam.height, height=cam.width,
+                  row_time_s=cam.row_time_s, name=cam.name)
 
 
 def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decoded", *,

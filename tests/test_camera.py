@@ -82,3 +82,23 @@ def test_phone_flat_looking_up_is_identity():
     uv2 = cam.project(np.array([[1.5, 1.2, 2.0]]), np.eye(3), np.array([1.0, 1.0, 0.0]))
     assert uv2[0, 0] > 320 and uv2[0, 1] > 240
     assert world_to_camera(np.array([[0, 0, 1.0]]), np.eye(3), np.zeros(3))[0, 2] == 1.0
+
+
+def test_a_turned_and_scaled_photo_gets_one_note_and_the_resized_turned_camera(capsys):
+    """camera_for_image: a photo both turned and halved projects like the turned camera resized
+    (pixel edges scale), and says so in one note."""
+    from benchmark.detect import camera_for_image
+
+    cam = Camera(np.array([[900.0, 0, 640.3], [0, 910.0, 359.1], [0, 0, 1]]),
+                 np.array([0.05, -0.1, 0.002, -0.001, 0.02]), 1280, 720, row_time_s=1e-5)
+    c = camera_for_image(cam, 360, 640, "photo.jpg")
+    err = capsys.readouterr().err
+    assert err.count("note:") == 1 and "turned by 90 degrees and scaled by 0.5" in err
+    assert (c.width, c.height) == (360, 640) and c.row_time_s == pytest.approx(2e-5)
+    # a point seen by the turned camera at full size lands at (u + 0.5) / 2 - 0.5 in the photo
+    g = np.random.default_rng(3)
+    Xc = np.column_stack([g.uniform(-0.3, 0.3, (20, 2)), np.ones(20)])
+    full = camera_for_image(cam, 720, 1280, "photo.jpg")
+    assert np.allclose(c.project_cam(Xc), (full.project_cam(Xc) + 0.5) / 2 - 0.5, atol=1e-9)
+    # the turned camera sees (x, y) where the original sees (y, x)
+    assert np.allclose(full.project_cam(Xc)[:, ::-1], cam.project_cam(Xc[:, [1, 0, 2]]), atol=1e-9)
