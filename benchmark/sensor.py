@@ -49,7 +49,6 @@ from .scene import PHOTON_ENERGY_J, CameraSpec, SensorSpec, rng as scene_rng
 BLOOM_SHARE = 0.25      # of a saturated pixel's excess, to each neighbour per step (chosen)
 BLOOM_STEPS = 24
 NORMAL_MIN_E = sensor_kernel.NORMAL_MIN_E   # mean e⁻ from which shot noise is drawn as a normal
-_JIT_MAPS_LOCK = threading.Lock()
 _SENSORS: dict = {}
 _SENSORS_LOCK = threading.Lock()
 MAX_CACHED_SENSORS = 2
@@ -159,7 +158,7 @@ class Sensor:
 
     def jit_maps(self):
         """The electron and DSNU maps as flat Dr.Jit arrays (for :mod:`.sensor_kernel`), once."""
-        with _JIT_MAPS_LOCK:          # the frames of a pose run in threads
+        with sensor_kernel.JIT_LOCK:          # the frames of a pose run in threads
             if "jit_maps" not in self._cache:
                 self._cache["jit_maps"] = (sensor_kernel.to_jit(self.electron_map),
                                            sensor_kernel.to_jit(self.dsnu_map))

@@ -44,6 +44,12 @@ BAD_DN = 0xFFFFFFFF      # the DN of a pixel whose radiance is not finite and no
 
 _lock = threading.Lock()
 _available: bool | None = None
+#: held while Dr.Jit traces and runs this kernel.  The frames of a pose run in threads; a kernel
+#: launch already uses every core, so serialising them costs little, and two threads recording
+#: symbolic loops at once is the one piece of shared JIT state in the frame path (a frame once
+#: came out differently with frames in threads than without, in one run of the test suite, not
+#: reproduced in ~90 processes since)
+JIT_LOCK = threading.RLock()
 
 
 def available() -> bool:
@@ -85,6 +91,11 @@ def expose(radiance, electron_map, dsnu_map, key: int, spec, max_dn: int,
     :func:`to_jit`); ``index`` gives their pixel numbers in the frame (default 0..n-1), which
     seed their draws; ``key`` is the frame's 64-bit random key; ``spec`` a ``SensorSpec``.
     """
+    with JIT_LOCK:
+        return _expose(radiance, electron_map, dsnu_map, key, spec, max_dn, index, electrons)
+
+
+def _expose(radiance, electron_map, dsnu_map, key, spec, max_dn, index, electrons):
     import drjit as dr
     import drjit.llvm as L
 
