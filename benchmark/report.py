@@ -125,17 +125,22 @@ def _is_num(x: Any) -> bool:
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
 
 
-def fmt_mm(x_m: Any) -> str:
-    """Metres → millimetres with 3 significant figures (at most 3 decimals); NaN → "—"."""
-    if not _is_num(x_m) or math.isnan(float(x_m)):
+def fmt_sig(x: Any) -> str:
+    """3 significant figures (at most 3 decimals); NaN → "—"."""
+    if not _is_num(x) or math.isnan(float(x)):
         return "—"
-    if math.isinf(float(x_m)):
+    if math.isinf(float(x)):
         return "∞"
-    v = float(x_m) * 1e3
+    v = float(x)
     a = abs(v)
     dec = 0 if a >= 100 else 1 if a >= 10 else 2 if a >= 1 else 3
     s = f"{v:.{dec}f}"
     return "0" if float(s) == 0 and v == 0 else s
+
+
+def fmt_mm(x_m: Any) -> str:
+    """Metres → millimetres with 3 significant figures (at most 3 decimals); NaN → "—"."""
+    return fmt_sig(float(x_m) * 1e3) if _is_num(x_m) else "—"
 
 
 def fmt_pct(x: Any) -> str:
@@ -394,7 +399,7 @@ def _metrics_md(m: pd.DataFrame, first: str, first_label: str) -> str:
     rows = [[str(r["solver"]), str(r[first]), str(int(r["n_frames"])), fmt_pct(r["fail_rate"]),
              fmt_mm(r["rmse_x_m"]), fmt_mm(r["rmse_y_m"]), fmt_mm(r["rmse_z_m"]), fmt_mm(r["rmse_3d_m"]),
              fmt_mm(r["median_m"]), fmt_mm(r["p90_m"]), fmt_mm(r["max_m"]), fmt_mm(r["crlb_rmse_3d_m"]),
-             fmt_num(r["efficiency"]), fmt_num(r["median_time_ms"], 1)] for _, r in m.iterrows()]
+             fmt_num(r["efficiency"]), fmt_sig(r["median_time_ms"])] for _, r in m.iterrows()]
     return _md_table(header, rows)
 
 
@@ -552,7 +557,7 @@ def write_leaderboard(scene_results: Sequence[tuple[str, pd.DataFrame, Mapping[s
             [[str(r["rank"]), r["solver"], str(r["led_count"]), fmt_mm(r["rmse_3d_m"]), fmt_mm(r["rmse_x_m"]),
               fmt_mm(r["rmse_y_m"]), fmt_mm(r["rmse_z_m"]), fmt_mm(r["median_m"]), fmt_mm(r["p90_m"]),
               fmt_pct(r["fail_rate"]), fmt_mm(r["crlb_rmse_3d_m"]), fmt_num(r["efficiency"]),
-              fmt_num(r["median_time_ms"], 1), r["package_version"], f"`{_short_hash(r['dataset_hash'])}`"]
+              fmt_sig(r["median_time_ms"]), r["package_version"], f"`{_short_hash(r['dataset_hash'])}`"]
              for r in srows], "rlrrrrrrrrrrrll"))
         counts = sorted(int(c) for c in m["led_count"].unique())
         if len(counts) > 1:
@@ -714,7 +719,7 @@ def write_index_html(scene_results: Sequence[tuple[str, pd.DataFrame, Mapping[st
             elif kind == "eff":
                 tds.append(f'<td data-sort="{_num_attr(v)}">{e(fmt_num(v))}</td>')
             elif kind == "ms":
-                tds.append(f'<td data-sort="{_num_attr(v)}">{e(fmt_num(v, 1))}</td>')
+                tds.append(f'<td data-sort="{_num_attr(v)}">{e(fmt_sig(v))}</td>')
             elif kind == "num":
                 tds.append(f'<td data-sort="{_num_attr(v)}">{e(str(v))}</td>')
             elif kind == "hash":
