@@ -4,7 +4,7 @@ Four or more LEDs: ``poselib.estimate_absolute_pose`` (P3P minimal samples, loca
 then LM on the inliers) in distorted pixels through the camera's own lens model (poselib's
 ``FULL_OPENCV`` with k4..k6 = 0 is OpenCV's 5-coefficient model) with an inlier threshold of
 ``threshold_px`` pixels and the squared loss: its answer is the pixel-space maximum-likelihood pose of
-the consensus, all in compiled code (about 20 µs of the solver's ~90).  A consensus needs at least
+the consensus, all in compiled code (about 20 µs of the solver's ~70).  A consensus needs at least
 4 LEDs, since any 3 are explained exactly by some pose.  Where poselib's inliers are not all the
 LEDs, or not exactly those within the threshold, the pose is refined on them by
 ``solvers._common.refine_pose_pixels``; LEDs whose refined residual exceeds the threshold are
