@@ -125,8 +125,8 @@ def prepare(obs: Observation, min_leds: int, *, solver: str, check_collinear: bo
     if all_good and cam._lens is None:
         idx = np.arange(n0)     # the common case, kept cheap: every detection usable, no lens to invert
     else:
-        keep = (ids >= 0) & np.isfinite(X).all(1) & np.isfinite(uv).all(1)
         unknown = (ids < 0) | ~np.isfinite(X).all(1)
+        keep = ~unknown & np.isfinite(uv).all(1)
         if unknown.any():
             dropped["id not on the LED map"] = ids[unknown].tolist()
         if (~keep & ~unknown).any():
@@ -262,10 +262,9 @@ def three_led_roots(bearings: np.ndarray, X: np.ndarray) -> list[tuple[np.ndarra
     m = X.mean(0)
     out = []
     for p in poselib.p3p(np.ascontiguousarray(bearings[:3]), np.ascontiguousarray(X[:3] - m)):
-        R_cw = np.asarray(p.R)
-        C = np.asarray(p.center()) + m
-        if np.all(np.isfinite(C)) and np.all(np.isfinite(R_cw)):
-            out.append((C, R_cw.T.copy()))
+        C, R = from_poselib(p, m)
+        if np.all(np.isfinite(C)) and np.all(np.isfinite(R)):
+            out.append((C, R))
     return out
 
 
@@ -285,12 +284,9 @@ def three_led_candidates(bearings: np.ndarray, X: np.ndarray, tol_rad: float,
     zmin = float(X[:, 2].min())
     for depth in (0.5, 1.5, 3.0):
         C0 = np.array([m[0], m[1], zmin - depth])
-        R0 = rotation_from_position(C0, bearings, X)
-        pose = poselib.CameraPose()
-        pose.R = R0.T
-        pose.t = -R0.T @ (C0 - m)
+        pose = to_poselib(rotation_from_position(C0, bearings, X), C0, m)
         out, _ = poselib.refine_absolute_pose(xn, X - m, pose, _NORMALISED, {**POSELIB_LM, "max_iterations": 50})
-        C, R = np.asarray(out.center()) + m, np.asarray(out.R).T
+        C, R = from_poselib(out, m)
         if math.isfinite(float(C.sum() + R.sum())) and C[2] < zmin and bearing_rms(C, R, bearings, X) <= tol_rad:
             cands.append((C, R))
     return cands
@@ -359,9 +355,9 @@ _POSELIB_CAMERAS: "weakref.WeakKeyDictionary[Camera, poselib.Camera | None]" = w
 def poselib_camera(camera: Camera) -> "poselib.Camera | None":
     """OpenCV's model as poselib's FULL_OPENCV (k4..k6 = 0); None for a skewed K, which it lacks."""
     if camera not in _POSELIB_CAMERAS:
-        K, d = camera.K, camera.dist
+        K, d = camera.K, camera.dist5
         _POSELIB_CAMERAS[camera] = None if K[0, 1] != 0 else poselib.Camera(
-            "FULL_OPENCV", [K[0, 0], K[1, 1], K[0, 2], K[1, 2], *d[:5], 0.0, 0.0, 0.0], camera.width, camera.height)
+            "FULL_OPENCV", [K[0, 0], K[1, 1], K[0, 2], K[1, 2], *d, 0.0, 0.0, 0.0], camera.width, camera.height)
     return _POSELIB_CAMERAS[camera]
 
 
@@ -370,19 +366,16 @@ def refine_pose_pixels(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.n
     """LM on the distorted-pixel reprojection error.  Returns (R_wc, C, rms_px, iterations).
 
     poselib's compiled LM (about 10 µs) minimises the same cost as :func:`refine_pose_pixels_numpy`
-    (to 1e-10 m); where it stops without converging (a poor start, where its damping gives up
-    sooner) or the camera is skewed, the numpy LM runs from the same start instead."""
+    (the same minimum to 1e-8 m, ``tests/test_solvers.py``); where it stops without converging (a
+    poor start, where its damping gives up sooner) or the camera is skewed, the numpy LM runs from
+    the same start instead."""
     pc = poselib_camera(camera)
     if pc is not None and len(X) >= 3:
         m = X.mean(0)
-        pose = poselib.CameraPose()
-        pose.R = np.asarray(R_wc, dtype=float).T
-        pose.t = -pose.R @ (np.asarray(C, dtype=float) - m)
-        out, info = poselib.refine_absolute_pose(np.ascontiguousarray(uv, dtype=float), X - m, pose, pc,
-                                                 {**POSELIB_LM, "max_iterations": int(max_iter)})
+        out, info = poselib.refine_absolute_pose(np.ascontiguousarray(uv, dtype=float), X - m, to_poselib(R_wc, C, m),
+                                                 pc, {**POSELIB_LM, "max_iterations": int(max_iter)})
         if info["iterations"] < max_iter and math.isfinite(info["cost"]):
-            R = np.asarray(out.R).T
-            Cn = np.asarray(out.center()) + m
+            Cn, R = from_poselib(out, m)
             err = reprojection_errors(camera, X, uv, R, Cn)
             if math.isfinite(err.max()):
                 return R, Cn, rms(err), int(info["iterations"])
@@ -393,6 +386,19 @@ def refine_pose_pixels(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.n
 POSELIB_LM = {"loss_type": "TRIVIAL", "gradient_tol": 1e-12, "step_tol": 1e-12}
 #: the normalised image plane as a poselib camera (K = I)
 _NORMALISED = poselib.Camera("PINHOLE", [1.0, 1.0, 0.0, 0.0], 2, 2)
+
+
+def to_poselib(R_wc: np.ndarray, C: np.ndarray, m: np.ndarray) -> "poselib.CameraPose":
+    """The pose (R_wc, C) as poselib's (R_cw, t), for world points given relative to ``m``."""
+    pose = poselib.CameraPose()
+    pose.R = np.asarray(R_wc, dtype=float).T
+    pose.t = -pose.R @ (np.asarray(C, dtype=float) - m)
+    return pose
+
+
+def from_poselib(pose: "poselib.CameraPose", m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(C, R_wc) of a poselib pose found for world points given relative to ``m``."""
+    return np.asarray(pose.center()) + m, np.asarray(pose.R).T
 
 
 def refine_pose_pixels_numpy(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.ndarray, C: np.ndarray,

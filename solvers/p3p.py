@@ -86,8 +86,7 @@ class P3pLambdaTwist:
         inliers = rinfo.get("inliers", [])
         n_in = sum(inliers) if len(inliers) == len(prep) else 0
         info = {"ransac_iterations": int(rinfo.get("iterations", 0)), "ransac_inliers": n_in}
-        R = np.asarray(pose.R).T
-        C = np.asarray(pose.center()) + m
+        C, R = cm.from_poselib(pose, m)
         err = cm.reprojection_errors(cam, prep.X, prep.uv, R, C)
         if pc is not None and n_in == len(prep) and (err <= self.threshold_px).all():
             # every LED an inlier of poselib's pose, which is then the refinement's fixed point (the

@@ -93,10 +93,7 @@ class _OpenCvPnp:
         if self.refine:
             R, C, rms, it = cm.refine_pose_pixels(obs.camera, prep.X, prep.uv, R, C, self.max_iter)
         else:
-            from benchmark.camera import world_to_camera
-            Xc = world_to_camera(prep.X, R, C)
-            rms = float(np.sqrt(np.mean(((obs.camera.project_cam(Xc) - prep.uv) ** 2).sum(1)))) \
-                if np.all(Xc[:, 2] > 0) else float("inf")
+            rms = cm.rms(cm.reprojection_errors(obs.camera, prep.X, prep.uv, R, C))   # inf: an LED behind
         info.update(iterations=it, residual_px=rms, **rootinfo)
         why = cm.check_pose(C, R, prep.X)
         if why:
