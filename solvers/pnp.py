@@ -9,7 +9,8 @@ refined by LM on the distorted-pixel reprojection error through the real camera 
 noise; OpenCV's ``solvePnPRefineLM`` in normalised coordinates would weight x and y by the inverse
 focal lengths instead).
 
-Minimum LEDs (OpenCV's own limits): SQPnP 3, EPnP 4, IPPE 4 coplanar, iterative 4 coplanar or 6.
+Minimum LEDs (OpenCV's own limits): SQPnP 3, EPnP 4, IPPE 4 coplanar (to ``PLANAR_TOLERANCE``),
+iterative 4 coplanar or 6.
 With exactly 3 LEDs SQPnP's answer is one of up to four exact solutions: ``pnp_sqpnp`` adds the
 Lambda Twist roots and returns the one the shared rule picks (``solvers._common``: most upright).
 
@@ -30,6 +31,12 @@ from benchmark.records import Estimate, Observation
 from . import _common as cm
 from . import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
 
+
+#: how far (out-of-plane singular value over the largest) LEDs may lie off their best plane for IPPE.
+#: A surveyed ceiling is planar only to its survey (a few mm over metres: ~0.003); IPPE then solves
+#: on the points in that plane and the LM refinement uses the real 3-D points, so a map this close
+#: to planar costs nothing.  Two ceiling heights (a soffit 0.3 m up over 2 m: 0.1) are refused.
+PLANAR_TOLERANCE = 0.02
 
 #: K of the undistorted normalised points
 _I3 = np.eye(3)
@@ -53,12 +60,14 @@ class _OpenCvPnp:
         Q = None
         if self.planar_only:
             _, s, Vt = np.linalg.svd(obj)
-            if s[2] > 1e-6 * max(s[0], 1e-12):
-                return "IPPE needs coplanar LEDs"
+            if s[2] > PLANAR_TOLERANCE * max(s[0], 1e-12):
+                return (f"IPPE needs coplanar LEDs: they lie {s[2] / s[0]:.2g} of their extent off their "
+                        f"best plane (at most {PLANAR_TOLERANCE:g})")
             Q = Vt.T
             if np.linalg.det(Q) < 0:
                 Q[:, 2] *= -1
             obj = obj @ Q
+            obj[:, 2] = 0.0                     # onto the plane: OpenCV's IPPE tests z == 0
         try:
             ok, rvec, tvec = cv2.solvePnP(obj, xn.reshape(-1, 1, 2), _I3, None, flags=self.flag)
         except cv2.error as e:

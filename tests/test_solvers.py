@@ -480,3 +480,21 @@ def test_entry_points_and_files_load(tmp_path, monkeypatch):
         make_solver(f"{f}:Centre", nope=1)
     with pytest.raises(SolverError, match="no Missing"):
         load_solver(f"{f}:Missing")
+
+
+def test_ippe_takes_a_surveyed_ceiling_that_is_planar_only_to_its_survey():
+    """A map surveyed to 3 mm in z is not exactly planar: IPPE solves on its best plane and the LM
+    refinement on the real points gives the exact pose back; two ceiling heights are refused."""
+    cam = CAMERAS["paper"]
+    pos = LEDS.positions.copy()
+    pos[:, 2] += np.random.default_rng(31).normal(0, 0.003, len(pos))
+    C, R = np.array([1.0, 1.2, 0.0]), phone_rotation(0.2, 0.1, 0.3)
+    for dz, ok in ((0.0, True), (0.3, False)):                  # as surveyed; a soffit 0.3 m up
+        p = pos.copy()
+        p[:3, 2] += dz
+        leds = LedMap(LEDS.ids, p, LEDS.radius_m, LEDS.frequency_hz, LEDS.luminous_flux_lm)
+        e = make_solver("pnp_ippe").solve(observe(cam, C, R, LEDS.ids[:6], leds=leds))
+        if ok:
+            assert e.ok and np.linalg.norm(e.position_m - C) < 1e-6, e.info
+        else:
+            assert not e.ok and "coplanar" in e.info["reason"], e.info
