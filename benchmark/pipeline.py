@@ -34,6 +34,7 @@ from .lifetime import die_with_parent
 from .occluders import occluded
 from .proc import apply_drjit_threads, cores, tune_malloc
 from .records import Detections, ImageFile, ImuPrior, Observation
+from .photometry import ToneCurve
 from .scene import Scene
 from .seeds import rng
 from .sensor import Sensor, compose, encode, photometric_calibration
@@ -326,6 +327,7 @@ def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> p
     # After an ISP (Bayer, gamma, JPEG) the black level is already subtracted from the output.
     black = float(photometric.get("black_level_dn", ds.scene.camera.sensor.black_level_dn))
     sat = photometric.get("saturation_dn")
+    tone = ToneCurve.from_photometric(photometric)
     rows = []
     frames = list(ds.frames.itertuples(index=False))
     tasks = []
@@ -336,7 +338,8 @@ def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> p
             expected = {int(r.led_id): (float(r.u_px), float(r.v_px)) for r in lp.itertuples()}
         tasks.append((str(ds.image_path(fr.image)), ds.camera, ds.leds,
                       dict(black_level=black, saturation_dn=sat, mode=mode, expected=expected,
-                           row_time_s=ds.camera.row_time_s, modulation=ds.scene.leds.modulation)))
+                           row_time_s=ds.camera.row_time_s, modulation=ds.scene.leds.modulation,
+                           tone=tone)))
     # PNG decoding (~0.1 s for a 12.8 MP 16-bit frame) and detection run in worker processes
     # when the dataset is big enough for that to pay
     n_px = ds.camera.width * ds.camera.height * len(frames)

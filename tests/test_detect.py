@@ -183,6 +183,31 @@ def test_small_and_large_blobs(radius_px):
     assert len(det) == 1 and np.hypot(det.u[0] - uv[0], det.v[0] - uv[1]) < max(tol, 0.15)
 
 
+def test_flux_of_a_tone_mapped_image_is_summed_in_linear_dn():
+    """A gamma-encoded frame (a phone's JPEG tone curve) told its curve gives the linear frame's
+    flux back; summed encoded values are not proportional to the light (twice the light gives
+    1.5 times their background-subtracted sum here)."""
+    from benchmark.photometry import ToneCurve
+    cam = one_led_camera()
+    R, C, centre = phone_rotation(0.1, 0.05, 0.4), np.zeros(3), np.array([0.1, -0.05, 2.0])
+    disk = disk_layer(cam, R, C, centre, 6.0 * 2.0 / cam.fx, 1.0, ss=8)
+    tone = ToneCurve(gamma=2.2, out_max=255.0, white_dn=1000.0)
+    leds = LedMap(ids=np.array([4]), positions=centre[None], radius_m=np.array([0.04]),
+                  frequency_hz=np.zeros(1))
+    exp = {4: tuple(cam.project(centre[None], R, C)[0])}
+    told, untold = [], []
+    for level in (300.0, 600.0):
+        lin = level * disk + 20.0                                       # + a background
+        encoded = 255.0 * (lin / 1000.0) ** (1 / 2.2)
+        truth = D.detect(lin, cam, leds, expected=exp).flux[0]
+        told.append(D.detect(encoded, cam, leds, expected=exp, tone=tone).flux[0])
+        assert told[-1] == pytest.approx(truth, rel=1e-3)
+        untold.append(D.detect(encoded, cam, leds, expected=exp).flux[0])
+    assert told[1] / told[0] == pytest.approx(2.0, rel=1e-3)
+    assert untold[1] / untold[0] < 1.6
+    assert ToneCurve.from_photometric({"linear": True}) is None
+
+
 def test_oracle_association_gates_and_one_blob_per_led():
     cam = one_led_camera()
     img = np.zeros((cam.height, cam.width), np.float32)

@@ -53,6 +53,7 @@ from ..camera import Camera
 from ..errors import DetectError
 from ..geometry import LedMap
 from ..records import Detections
+from ..photometry import ToneCurve
 from .background import background_noise, clip_level, diff_sigma, photo_background, prepare, to_gray
 from .diskfit import DiskFit, fit_disk
 from .ids import check_decode_inputs, decoded_ids, frequencies, max_stripe_gap, oracle_ids
@@ -72,7 +73,7 @@ __all__ = ["detect", "detect_reference", "detect_file", "detect_inputs", "detect
 def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: float = 0.0,
            saturation_dn: float | None = None, mode: str | None = None,
            expected: dict[int, tuple[float, float]] | None = None, row_time_s: float | None = None,
-           modulation=None, gate_px: float | None = None,
+           modulation=None, gate_px: float | None = None, tone: ToneCurve | None = None,
            params: DetectParams = DEFAULT_PARAMS) -> Detections:
     """LED blobs in one image → :class:`Detections` (see the module docstring).
 
@@ -85,12 +86,15 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
     ``modulation`` is a :class:`benchmark.scene.ModOok`); default ``oracle`` when ``expected`` is
     given, else ``decoded`` (as ``occbench detect`` does).  ``row_time_s``: time between lines
     (default ``camera.row_time_s``).  ``gate_px``: oracle gating radius (default: the blob's radius
-    + 2 px, at least 3 px, at most half the distance between expected centres).  ``params``: the
+    + 2 px, at least 3 px, at most half the distance between expected centres).  ``tone``: the
+    image's tone curve (:class:`benchmark.photometry.ToneCurve`, from a camera.json's
+    ``photometric``) when it is not linear: the fluxes are then summed in linear DN, as the
+    photometric contract and RSS solvers need (the centroids do not use it).  ``params``: the
     tuning constants.
     """
     return _run(image_dn, camera, leds, black_level=black_level, saturation_dn=saturation_dn,
                    mode=mode, expected=expected, row_time_s=row_time_s, modulation=modulation,
-                   gate_px=gate_px, params=params, fast=True)
+                   gate_px=gate_px, tone=tone, params=params, fast=True)
 
 
 def detect_reference(image_dn: np.ndarray, camera: Camera, leds: LedMap, **kw) -> Detections:
@@ -101,7 +105,7 @@ def detect_reference(image_dn: np.ndarray, camera: Camera, leds: LedMap, **kw) -
 
 
 def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=None,
-            expected=None, row_time_s=None, modulation=None, gate_px=None,
+            expected=None, row_time_s=None, modulation=None, gate_px=None, tone=None,
             params: DetectParams = DEFAULT_PARAMS, fast=True) -> Detections:
     mode = _mode(mode, expected)
     row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
@@ -114,7 +118,7 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     crops = crop_blobs(fr, find_blobs(fr, aspect, max_stripe_gap(leds, row_time), params))
     if not crops:
         return Detections.empty()
-    found = measure_blobs(fr, crops, saturation_level(fr, crops, params), aspect, fast, params)
+    found = measure_blobs(fr, crops, saturation_level(fr, crops, params), aspect, fast, params, tone)
     if mode == "oracle":
         return _detections(found, *oracle_ids(found, expected, gate_px), None)
     ids, conf, fhz = decoded_ids(found, leds, row_time, modulation)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..photometry import ToneCurve
 from .background import Frame, clip_level
 from .diskfit import (DiskFit, coverage, disk_mask, edge_distance, ellipse_init, filled_hull,
                       fit_disk, halo_profile, line_weights, per_line)
@@ -159,10 +160,15 @@ def common_axis(blobs: list[BlobImage]) -> int:
 
 # -------------------------------------------------------------------------------- one blob
 def measure_blob(b: BlobImage, axis: int, photo: bool, sat_level: float, aspect: float,
-                 fast: bool, params: DetectParams) -> Measured:
-    """A blob's centroid, size, flux and line profile (see the module docstring)."""
+                 fast: bool, params: DetectParams, tone: ToneCurve | None = None) -> Measured:
+    """A blob's centroid, size, flux and line profile (see the module docstring).  ``tone``: the
+    image's tone curve, undone for the flux (its background too) when the image is not linear."""
     c, I, sat = b.crop, b.I, b.sat
-    flux = float(I[c.dil].sum())
+    if tone is None:
+        flux = float(I[c.dil].sum())
+    else:
+        lit = c.sub[c.dil]
+        flux = float((tone(lit) - tone(lit - I[c.dil])).sum())
     um, vm = _weighted_centroid(I, c.m, c.dil)
     init, edge = _start(I, c.m, c.dil, sat, axis, photo, params)
     band = None if edge else _big_blob_band(I, c.dil, b.region, init, params)
@@ -282,10 +288,10 @@ def _line_profile(I, sat, fit: DiskFit, axis: int, edge: bool, pieces: int, para
 
 
 def measure_blobs(fr: Frame, crops: list[Crop], sat_level: float, aspect: float, fast: bool,
-                  params: DetectParams) -> list[Measured]:
+                  params: DetectParams, tone: ToneCurve | None = None) -> list[Measured]:
     """Every blob's measurement, the stripe axis of those that cannot tell their own taken from
     the others."""
     prepared = [prepare_blob(fr, c) for c in crops]
     consensus = common_axis(prepared)
     return [measure_blob(b, consensus if b.axis is None else b.axis, fr.photo, sat_level, aspect,
-                         fast, params) for b in prepared]
+                         fast, params, tone) for b in prepared]
