@@ -11,7 +11,7 @@ the clean scene are rendered, once each (and once more for all of them together 
 both).
 
 Layout of ``DIR``: ``datasets/<source>/`` (rendered or derived), ``runs/<source>/`` (the
-evaluator's report), ``budget.csv``, ``budget.png``, ``cost.csv`` (seconds per source: render or
+evaluator's report), ``budget.csv``, ``budget.png``, ``budget.md`` (the table to read), ``cost.csv`` (seconds per source: render or
 derive, evaluate).  A rerun skips every source whose run finished on the same dataset.
 """
 from __future__ import annotations
@@ -100,7 +100,8 @@ def _finished(run_dir: Path, dataset: Path) -> bool:
 
 def run_budget(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None = None,
                progress: bool = True, mode: str | None = None) -> pd.DataFrame:
-    """Each source alone, then all: write ``budget.csv``, ``budget.png`` and ``cost.csv``."""
+    """Each source alone, then all: write ``budget.csv``, ``budget.png``, ``budget.md`` and
+    ``cost.csv``."""
     from tqdm import tqdm
 
     from .pipeline import evaluate_dataset, render_dataset
@@ -145,6 +146,7 @@ def run_budget(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None =
     atomic_write(out / "budget.csv", csv_bytes(table))
     atomic_write(out / "cost.csv", csv_bytes(pd.DataFrame(cost)))
     plot_budget(table, scene.name, out / "budget.png")
+    atomic_write(out / "budget.md", budget_markdown(table, scene.name).encode())
     return table
 
 
@@ -183,3 +185,32 @@ def plot_budget(table: pd.DataFrame, scene_name: str, path: Path) -> Path:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     return save_png(fig, path)
+
+
+def budget_markdown(table: pd.DataFrame, scene_name: str) -> str:
+    """RMSE_3D per source at the fewest and the most LEDs, for the best solver (with every source
+    on) and the study's method; the study's own experimental figures below, apart."""
+    from .report.format import fmt_mm
+    from .report.literature import LITERATURE_NOTE, REPORTED_LITERATURE
+
+    who = list(dict.fromkeys([best_solver(table), STUDY_SOLVER]))
+    who = [s for s in who if (table.solver == s).any()]
+    lo, hi = int(table.led_count.min()), int(table.led_count.max())
+    head = " | ".join(f"{s} @ {n} LEDs" for s in who for n in (lo, hi))
+    md = [f"# Error budget: {scene_name}\n",
+          "RMSE_3D in mm with each error source alone, then all of them (`occbench budget`; "
+          "`budget.csv` has every solver and LED count; — where the solver gave no estimate).\n",
+          f"| source | {head} |", "|---|" + "---:|" * (2 * len(who))]
+    for source, g in table.groupby("source", sort=False):
+        cells = []
+        for s in who:
+            for n in (lo, hi):
+                r = g[(g.solver == s) & (g.led_count == n)]
+                cells.append(fmt_mm(r.rmse_3d_m.iloc[0]) if len(r) else "—")
+        md.append(f"| {source} | " + " | ".join(cells) + " |")
+    exp = [r for r in REPORTED_LITERATURE["results"] if r["setting"].startswith("experiment")]
+    md += ["", "Reported in the literature (the study's real room, its method; not measured by "
+           "occbench):", ""]
+    md += [f"- {r['setting']}, {r['leds']} LEDs: total RMSE {r['total_rmse_cm']} cm" for r in exp]
+    md += ["", LITERATURE_NOTE, ""]
+    return "\n".join(md)

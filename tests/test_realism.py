@@ -243,3 +243,15 @@ def test_a_moving_phone_renders_and_reads_back_with_its_motion(tmp_path):
     np.testing.assert_allclose(gt[["wx_rad_s", "wy_rad_s", "wz_rad_s"]].to_numpy()[0], p.angular_velocity,
                                atol=1e-8)
     assert ds.manifest["meta"]["errors"]["motion"]["0"] == pytest.approx([*p.velocity, *p.angular_velocity])
+
+
+def test_budget_markdown_reads_the_best_and_the_study_solver_from_the_table():
+    from benchmark.budget import budget_markdown
+    rows = [(src, s, n, v) for src, k in (("none", 1.0), ("all", 10.0))
+            for s, base in (("pnp_gravity", 0.002), ("va_ica_paper", 0.003), ("pnp_sqpnp", 0.004))
+            for n, v in ((3, base * 10 * k), (9, base * k))]
+    t = pd.DataFrame(rows, columns=["source", "solver", "led_count", "rmse_3d_m"])
+    md = budget_markdown(t, "room")
+    assert "| source | pnp_gravity @ 3 LEDs | pnp_gravity @ 9 LEDs | va_ica_paper @ 3 LEDs |" in md
+    assert "| none | 20.0 | 2.00 | 30.0 | 3.00 |" in md and "| all | 200 | 20.0 | 300 | 30.0 |" in md
+    assert "6.2 cm" in md and "pnp_sqpnp" not in md
