@@ -80,15 +80,37 @@ def led_normals(scene: Scene, led_ids: Iterable[int]) -> np.ndarray:
     """(n, 3) unit normal of each LED's emitting disk (straight down, (0, 0, -1), when level):
     turned by the rotation vector (a, b, 0) with a, b ~ N(0, led_tilt.sigma_deg), each LED from
     ``rng(scene.seed, "errors-led-tilt", led_id)``."""
-    ids = _ids(led_ids)
     down = np.array([0.0, 0.0, -1.0])
+    ids = _ids(led_ids)
+    if scene.errors is None or scene.errors.led_tilt is None:
+        return np.tile(down, (len(ids), 1))
+    return np.array([T @ down for T in led_tilts(scene, ids)]).reshape(-1, 3)
+
+
+def led_tilts(scene: Scene, led_ids: Iterable[int]) -> list[np.ndarray]:
+    """Each LED's tilt (a 3x3 rotation, the identity when level), as :func:`led_normals` draws it."""
+    ids = _ids(led_ids)
     tilt = scene.errors.led_tilt if scene.errors is not None else None
     if tilt is None:
-        return np.tile(down, (len(ids), 1))
+        return [np.eye(3) for _ in ids]
     s = np.radians(tilt.sigma_deg)
-    out = [rotvec_to_matrix(np.append(rng(scene.seed, "errors-led-tilt", i).standard_normal(2) * s, 0.0))
-           @ down for i in ids]
-    return np.array(out).reshape(-1, 3)
+    return [rotvec_to_matrix(np.append(rng(scene.seed, "errors-led-tilt", i).standard_normal(2) * s, 0.0))
+            for i in ids]
+
+
+def led_axes(scene: Scene, led_ids: Iterable[int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(normals, x axes), each (n, 3), of fixtures turned by ``leds.yaw_deg`` about their normal
+    and then tilted (``errors.led_tilt``): the x axis is ``tilt @ Rz(yaw) @ (1, 0, 0)``.  None
+    where no LED has a yaw (a level or tilted disk keeps the axes it always had)."""
+    yaw = scene.leds.yaws_rad()
+    if yaw is None:
+        return None
+    ids = _ids(led_ids)
+    T = led_tilts(scene, ids)
+    down = np.array([0.0, 0.0, -1.0])
+    n = np.array([t @ down for t in T]).reshape(-1, 3)
+    u = np.array([t @ np.array([np.cos(yaw[i]), np.sin(yaw[i]), 0.0]) for t, i in zip(T, ids)])
+    return n, u.reshape(-1, 3)
 
 
 # ------------------------------------------------------------------------------------- placement

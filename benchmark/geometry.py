@@ -42,6 +42,7 @@ class LedMap:
     radius_m: np.ndarray       # (N,)
     frequency_hz: np.ndarray   # (N,) 0 where not frequency-modulated
     luminous_flux_lm: np.ndarray | None = None   # (N,) for photometric solvers
+    normals: np.ndarray | None = None   # (N, 3) emitting directions of tilted fixtures; None: straight down
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -135,8 +136,14 @@ def led_map(scene: Scene) -> LedMap:
     n = len(pos)
     mod = scene.leds.modulation
     freq = np.asarray(mod.frequencies_hz, dtype=float) if mod.type == "frequency" else np.zeros(n)
+    normals = None
+    if scene.errors is not None and scene.errors.led_tilt is not None:
+        from .errors_model import led_normals
+        normals = led_normals(scene, range(n))
+    # (radius_m: a disk's radius; another shape's circumradius, the disk that holds it)
     return LedMap(ids=np.arange(n), positions=pos, radius_m=np.full(n, scene.leds.shape.radius_m),
-                  frequency_hz=freq, luminous_flux_lm=np.full(n, scene.leds.luminous_flux_lm))
+                  frequency_hz=freq, luminous_flux_lm=np.full(n, scene.leds.luminous_flux_lm),
+                  normals=normals)
 
 
 def poses(scene: Scene, limit: int | None = None) -> list[Pose]:
@@ -198,12 +205,16 @@ def _moving(scene: Scene, poses_: list[Pose]) -> list[Pose]:
 def visible(camera: Camera, pose: Pose, leds: LedMap, margin_px: float | None = None) -> np.ndarray:
     """Which LEDs the camera images whole: in front, facing it, inside the frame.
 
-    An LED faces down; a camera above its plane sees only its back.  ``margin_px`` defaults to
-    the LED's projected radius so that a disk cut by the frame edge does not count as captured
-    (its centroid would be biased).
+    An LED emits along its normal (``leds.normals``; straight down where None); a camera behind
+    its plane sees only its back.  ``margin_px`` defaults to the LED's projected radius (a disk's,
+    or the circumradius of another shape) so that a fixture cut by the frame edge does not count
+    as captured (its centroid would be biased).
     """
     Xc = world_to_camera(leds.positions, pose.R_wc, pose.C)
-    below = pose.C[2] < leds.positions[:, 2]
+    if leds.normals is None:
+        below = pose.C[2] < leds.positions[:, 2]
+    else:
+        below = ((pose.C - leds.positions) * leds.normals).sum(axis=1) > 0
     if margin_px is None:
         dist = np.maximum(np.linalg.norm(Xc, axis=1), 1e-9)
         margin = leds.radius_m / dist * max(camera.fx, camera.fy) + 1.0

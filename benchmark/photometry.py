@@ -19,3 +19,11 @@ PHOTON_ENERGY_J = PLANCK_J_S * LIGHT_SPEED_M_S / MEAN_WAVELENGTH_M
 def led_radiance(luminous_flux_lm: float, radius_m: float) -> float:
     """Radiance (W m⁻² sr⁻¹) of a Lambertian disk emitter: L = Φ / (K π A)."""
     return luminous_flux_lm / (LUMINOUS_EFFICACY_LM_PER_W * math.pi * math.pi * radius_m ** 2)
+
+
+def shape_radiance(luminous_flux_lm: float, shape) -> float:
+    """Radiance of a Lambertian fixture of any ``leds.shape``: L = Φ / (K π A), A its area
+    (a disk through :func:`led_radiance`, to the bit)."""
+    if shape.type == "disk":
+        return led_radiance(luminous_flux_lm, shape.radius_m)
+    return luminous_flux_lm / (LUMINOUS_EFFICACY_LM_PER_W * math.pi * shape.area_m2)

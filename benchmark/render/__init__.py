@@ -431,7 +431,8 @@ def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
     em = {e.key: e for e in emitters(r.scene)}
     boxes, whole = [], []
     for c, k in enumerate(keys):
-        if em[k].shape != "disk":   # an extended emitter (a window): direct over the whole frame
+        if em[k].shape == "rectangle":   # a window: direct over the whole frame (an LED's
+            # panel or ring lies inside the disk of its circumradius, which bounds its window)
             whole.append(c)
             continue
         box = windows.moving_disk_window(cam, r.pose, em[k].center, em[k].radius, r.readout,

@@ -24,6 +24,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..errors_model import led_axes, led_normals
+from ..photometry import shape_radiance
 from ..scene import AmbientFixture, AmbientWindow, Scene, SceneError, led_radiance
 
 CEILING_GAP_M = 1e-4
@@ -37,10 +39,11 @@ class Emitter:
     center: np.ndarray       # (3,) disk (or rectangle) centre, world
     radius: float            # a disk's radius; a rectangle's circumradius
     radiance: float          # W m^-2 sr^-1 when on
-    shape: str = "disk"      # 'disk' (facing down) or 'rectangle' (a window)
+    shape: str = "disk"      # 'disk', 'panel' or 'ring' (an LED: leds.shape), 'rectangle' (a window)
     normal: tuple = (0.0, 0.0, -1.0)
     u: tuple = (1.0, 0.0, 0.0)   # a rectangle's first axis (world)
     half: tuple = (0.0, 0.0)     # a rectangle's half sizes along u and normal x u
+    inner: float = 0.0           # a ring's inner radius
 
 
 # wall -> (inward normal, the axis along the wall); the rectangle's second axis is n x u = +z
@@ -58,6 +61,15 @@ def window_emitter(scene: Scene, amb: AmbientWindow) -> Emitter:
                    float(amb.radiance_w_m2_sr), "rectangle", n, u, (w / 2, h / 2))
 
 
+def _shape_fields(shape) -> dict:
+    """The :class:`Emitter` fields of an LED of ``leds.shape`` (a disk's are the defaults)."""
+    if shape.type in ("rectangle", "linear"):
+        return {"shape": "panel", "half": shape.half_m}
+    if shape.type == "ring":
+        return {"shape": "ring", "inner": shape.inner_radius_m}
+    return {}
+
+
 def led_key(i: int) -> str:
     return f"led_{i:03d}"
 
@@ -66,12 +78,17 @@ def emitters(scene: Scene) -> list[Emitter]:
     """The LEDs (ids 0..n-1 in order) then, where present, the ambient fixture."""
     L = scene.leds
     r = L.shape.radius_m
-    rad = led_radiance(L.luminous_flux_lm, r)
-    out = [Emitter(led_key(i), p, r, rad) for i, p in enumerate(scene.led_positions())]
-    if scene.errors is not None and scene.errors.led_tilt is not None:
+    rad = shape_radiance(L.luminous_flux_lm, L.shape)
+    out = [Emitter(led_key(i), p, r, rad, **_shape_fields(L.shape))
+           for i, p in enumerate(scene.led_positions())]
+    axes = led_axes(scene, range(len(out)))
+    if axes is not None:
+        # fixtures turned by leds.yaw_deg (and tilted): their drawn normals and turned x axes
+        out = [replace(e, normal=tuple(map(float, n)), u=tuple(map(float, u)))
+               for e, n, u in zip(out, *axes)]
+    elif scene.errors is not None and scene.errors.led_tilt is not None:
         # fixtures not quite level (errors.led_tilt): each disk faces its drawn normal; its first
         # axis is world x made perpendicular to it (a disk has no preferred axis)
-        from ..errors_model import led_normals
         tilted = []
         for e, n in zip(out, led_normals(scene, range(len(out)))):
             u = np.array([1.0, 0.0, 0.0]) - n[0] * n
@@ -104,8 +121,9 @@ def _mi(scene: Scene):
 
 def ceiling_height(scene: Scene) -> float:
     H = scene.room.size_m[2]
-    # a tilted disk (errors.led_tilt) reaches radius·sin(tilt) above its centre
-    top = max(e.center[2] + (e.radius * float(np.hypot(*e.normal[:2])) if e.shape == "disk" else 0.0)
+    # a tilted disk (errors.led_tilt) reaches radius·sin(tilt) above its centre (a panel or a
+    # ring, at most its circumradius·sin(tilt))
+    top = max(e.center[2] + (e.radius * float(np.hypot(*e.normal[:2])) if e.shape != "rectangle" else 0.0)
               for e in emitters(scene))
     return max(H, top + CEILING_GAP_M) if top > H - CEILING_GAP_M else H
 
@@ -165,14 +183,56 @@ def emitter_shapes(scene: Scene) -> dict:
                             "sampling_weight": 1.0},
             }
             continue
+        if e.shape == "ring":
+            out[e.key] = ring_mesh(mi, e, _diffuse(rho))
+            continue
         out[e.key] = {
-            "type": "disk",
-            "to_world": mi.ScalarTransform4f(_frame(e.center, e.normal, e.u, e.radius, e.radius)),
+            "type": "disk" if e.shape == "disk" else "rectangle",
+            "to_world": mi.ScalarTransform4f(_frame(e.center, e.normal, e.u,
+                                                    *(e.half if e.shape == "panel" else (e.radius,) * 2))),
             "bsdf": _diffuse(rho),
             "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [0.0, 0.0, 0.0]},
                         "sampling_weight": 1.0},
         }
     return out
+
+
+RING_SEGMENTS = 512
+
+
+def ring_vertices(e: Emitter, n: int = RING_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+    """(2n, 3) world vertices and (2n, 3) faces of a ring's mesh: two n-gons whose radii are
+    scaled by sqrt(2π / (n sin(2π / n))), so that the mesh's area is the annulus' exactly (its
+    flux is right) and, being symmetric, its centre is the ring's; the faces turn towards
+    ``e.normal`` (the side an area emitter lights)."""
+    s = np.sqrt(2 * np.pi / (n * np.sin(2 * np.pi / n)))
+    t = 2 * np.pi * np.arange(n) / n
+    n_ = np.asarray(e.normal, dtype=float)
+    u = np.asarray(e.u, dtype=float)
+    v = np.cross(n_, u)
+    ring = np.cos(t)[:, None] * u + np.sin(t)[:, None] * v
+    verts = np.vstack([e.center + s * e.inner * ring, e.center + s * e.radius * ring])
+    i = np.arange(n)
+    j = (i + 1) % n
+    # (u, v, n) is right-handed, so counter-clockwise in (u, v) faces along n
+    faces = np.vstack([np.column_stack([i, n + i, n + j]), np.column_stack([i, n + j, j])])
+    return verts, faces.astype(np.uint32)
+
+
+def ring_mesh(mi, e: Emitter, bsdf: dict):
+    """A ring LED as a Mitsuba mesh (no primitive is an annulus), with its BSDF and a dark area
+    emitter, named ``e.key``."""
+    verts, faces = ring_vertices(e)
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(bsdf)
+    props["emitter"] = mi.load_dict({"type": "area", "radiance": {"type": "rgb", "value": [0.0, 0.0, 0.0]},
+                                     "sampling_weight": 1.0})
+    m = mi.Mesh(e.key, len(verts), len(faces), props=props)
+    p = mi.traverse(m)
+    p["vertex_positions"] = mi.Float(verts.astype(np.float32).ravel())
+    p["faces"] = mi.UInt32(faces.ravel())
+    p.update()
+    return m
 
 
 def film_dict(width: int, height: int, crop: tuple[int, int, int, int] | None = None) -> dict:

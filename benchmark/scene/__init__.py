@@ -30,7 +30,8 @@ from .schema import (SCHEMA, Ambient, AmbientFixture, AmbientNone, AmbientWindow
                      DiskShape, Distortion, Furniture, GridLayout, GridPoses, HexLayout, Imu, Layout,
                      Leds, ListLayout, Material, Materials, ModFrequency, ModNone, ModOok, Modulation,
                      Orientation, Person, Poses, RandomLayout, RandomPoses, Range, Render, Room,
-                     Scene, SensorSpec, Shelf, Strict, Table, Texture, TiltDistribution)
+                     Scene, SensorSpec, Shelf, Strict, Table, Texture, TiltDistribution,
+                     RectangleShape, LinearShape, RingShape, Shape)
 
 __all__ = [
     "SceneError", "LIGHT_SPEED_M_S", "LUMINOUS_EFFICACY_LM_PER_W", "MEAN_WAVELENGTH_M",
@@ -43,5 +44,6 @@ __all__ = [
     "GridLayout", "GridPoses", "HexLayout", "Imu", "Layout", "Leds", "ListLayout", "Material",
     "Materials", "ModFrequency", "ModNone", "ModOok", "Modulation", "Orientation", "Person",
     "Poses", "RandomLayout", "RandomPoses", "Range", "Render", "Room", "Scene", "SensorSpec",
-    "Shelf", "Strict", "Table", "Texture", "TiltDistribution",
+    "Shelf", "Strict", "Table", "Texture", "TiltDistribution", "RectangleShape", "LinearShape",
+    "RingShape", "Shape",
 ]

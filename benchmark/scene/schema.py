@@ -195,8 +195,92 @@ Layout = Annotated[Union[GridLayout, HexLayout, RandomLayout, ListLayout], Field
 
 
 class DiskShape(Strict):
+    """A round downlight: a flat disk.  The ground truth of every shape is the fixture's centre."""
+
     type: Literal["disk"]
     radius_m: Radius
+
+    @property
+    def area_m2(self) -> float:
+        return math.pi * self.radius_m ** 2
+
+
+class RectangleShape(Strict):
+    """A flat LED panel ``size_m`` = (w, l): w along the fixture's x axis (world x turned by
+    ``leds.yaw_deg``), l across it; a square when equal.  ``radius_m`` is its circumradius (the
+    disk that holds it: spacing checks, render windows, ``leds.csv``)."""
+
+    type: Literal["rectangle"]
+    size_m: tuple[Annotated[float, Field(ge=2 * MIN_LED_RADIUS_M, le=20, allow_inf_nan=False)],
+                  Annotated[float, Field(ge=2 * MIN_LED_RADIUS_M, le=20, allow_inf_nan=False)]]
+
+    @property
+    def half_m(self) -> tuple[float, float]:
+        return self.size_m[0] / 2, self.size_m[1] / 2
+
+    @property
+    def radius_m(self) -> float:
+        return math.hypot(*self.half_m)
+
+    @property
+    def area_m2(self) -> float:
+        return self.size_m[0] * self.size_m[1]
+
+
+class LinearShape(Strict):
+    """A linear fixture: a long thin rectangle, ``length_m`` along the fixture's x axis and
+    ``width_m`` (at most a quarter of the length) across it."""
+
+    type: Literal["linear"]
+    length_m: Annotated[float, Field(ge=2 * MIN_LED_RADIUS_M, le=20, allow_inf_nan=False)]
+    width_m: Annotated[float, Field(ge=2 * MIN_LED_RADIUS_M, le=5, allow_inf_nan=False)]
+
+    @model_validator(mode="after")
+    def _thin(self) -> "LinearShape":
+        if self.width_m > self.length_m / 4:
+            raise ValueError(f"width_m: {self.width_m:g} m is more than a quarter of length_m "
+                             f"({self.length_m:g} m); use a rectangle")
+        return self
+
+    @property
+    def half_m(self) -> tuple[float, float]:
+        return self.length_m / 2, self.width_m / 2
+
+    @property
+    def radius_m(self) -> float:
+        return math.hypot(*self.half_m)
+
+    @property
+    def area_m2(self) -> float:
+        return self.length_m * self.width_m
+
+
+class RingShape(Strict):
+    """A ring (annulus) between ``inner_radius_m`` and ``outer_radius_m``; its centre, the
+    ground truth, is the centre of the hole.  ``radius_m`` is the outer radius."""
+
+    type: Literal["ring"]
+    inner_radius_m: Radius
+    outer_radius_m: Radius
+
+    @model_validator(mode="after")
+    def _order(self) -> "RingShape":
+        if not self.inner_radius_m < self.outer_radius_m:
+            raise ValueError(f"inner_radius_m: {self.inner_radius_m:g} m is not less than "
+                             f"outer_radius_m ({self.outer_radius_m:g} m)")
+        return self
+
+    @property
+    def radius_m(self) -> float:
+        return self.outer_radius_m
+
+    @property
+    def area_m2(self) -> float:
+        return math.pi * (self.outer_radius_m ** 2 - self.inner_radius_m ** 2)
+
+
+Shape = Annotated[Union[DiskShape, RectangleShape, LinearShape, RingShape],
+                  Field(discriminator="type")]
 
 
 class ModNone(Strict):
@@ -221,14 +305,29 @@ class ModOok(Strict):
 
 Modulation = Annotated[Union[ModNone, ModFrequency, ModOok], Field(discriminator="type")]
 
-class Leds(Strict):
+class Leds(Extensible):
+    """The modulated fixtures.  ``yaw_deg``: each fixture turned about its normal (one angle for
+    all, or a list with one per LED; a shape's x axis is world x turned by it); off unless named,
+    so a scene without it dumps as before.  A tilted fixture (``errors.led_tilt``) is turned by
+    its yaw first, then tilted."""
+
+    _omit: ClassVar[tuple[str, ...]] = ("yaw_deg",)
+
     layout: Layout
     height_m: PosFloat
-    shape: DiskShape
+    shape: Shape
     luminous_flux_lm: Flux
     activation_order: list[Annotated[int, Field(ge=0)]] | None = None
     counts: list[Annotated[int, Field(ge=1)]] | None = Field(default=None, min_length=1)
     modulation: Modulation = ModNone(type="none")
+    yaw_deg: Float | list[Float] | None = None
+
+    def yaws_rad(self) -> np.ndarray | None:
+        """(n,) each fixture's yaw in radians, or None when ``yaw_deg`` is not named."""
+        if self.yaw_deg is None:
+            return None
+        y = self.yaw_deg if isinstance(self.yaw_deg, list) else [self.yaw_deg] * self.n
+        return np.radians(np.asarray(y, dtype=float))
 
     def positions_xy(self, room_xy: tuple[float, float] | None = None, seed: int = 0) -> np.ndarray:
         """(n, 2) LED centres.  ``room_xy`` (width, depth) places the layouts that default to the
@@ -267,6 +366,8 @@ class Leds(Strict):
                 f"for {n} LEDs")
         if isinstance(self.modulation, ModFrequency) and len(set(self.modulation.frequencies_hz)) != n:
             raise ValueError("modulation.frequencies_hz: two LEDs share a frequency")
+        if isinstance(self.yaw_deg, list) and len(self.yaw_deg) != n:
+            raise ValueError(f"yaw_deg has {len(self.yaw_deg)} values for {n} LEDs")
         if isinstance(self.modulation, ModOok) and n > 2 ** self.modulation.id_bits:
             raise ValueError(f"modulation.id_bits: {n} LEDs need more than {self.modulation.id_bits} bits")
         lay = self.layout
