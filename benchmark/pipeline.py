@@ -13,7 +13,7 @@ import os
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -286,7 +286,8 @@ def scene_evaluation(scene: Scene, mode: str | None = None) -> tuple[str, float]
 # ------------------------------------------------------------------------------- detection
 MODES = ("oracle", "decoded")      # LED ids from the ground truth, or decoded from the light
 DETECT_WORKERS_ENV = "OCCBENCH_DETECT_WORKERS"
-DETECTION_COLUMNS = ["frame_id", "led_id", "u_px", "v_px", "area_px", "flux", "saturated", "confidence"]
+DETECTION_COLUMNS = ["frame_id", "led_id", "u_px", "v_px", "area_px", "flux", "saturated", "confidence",
+                     "truncated"]
 
 
 def imu_prior(row, scene: Scene) -> ImuPrior:
@@ -317,6 +318,17 @@ def _detect_task(task) -> Detections:
     return detect(img, camera, leds, **kw)
 
 
+def detect_params(scene: Scene):
+    """The detector's settings for a scene: the disk fit for disks and rings (a ring's outer rim
+    is an ellipse's, and the fit finds its centre, the hole's, to ~0.06 px rms on striped synthetic
+    rings, where the line coverage errs by ~0.8 px along the stripes), no shape model for panels
+    and linear fixtures (:mod:`benchmark.detect.shapes`; ``tests/test_led_shapes.py``)."""
+    from .detect import DEFAULT_PARAMS
+    if scene.leds.shape.type in ("disk", "ring"):
+        return DEFAULT_PARAMS
+    return replace(DEFAULT_PARAMS, shape_model="any")
+
+
 def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> pd.DataFrame:
     """Run the detector on every frame; one row per blob found (:data:`DETECTION_COLUMNS`)."""
     if mode not in MODES:
@@ -336,7 +348,8 @@ def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> p
             expected = {int(r.led_id): (float(r.u_px), float(r.v_px)) for r in lp.itertuples()}
         tasks.append((str(ds.image_path(fr.image)), ds.camera, ds.leds,
                       dict(black_level=black, saturation_dn=sat, mode=mode, expected=expected,
-                           row_time_s=ds.camera.row_time_s, modulation=ds.scene.leds.modulation)))
+                           row_time_s=ds.camera.row_time_s, modulation=ds.scene.leds.modulation,
+                           params=detect_params(ds.scene))))
     # PNG decoding (~0.1 s for a 12.8 MP 16-bit frame) and detection run in worker processes
     # when the dataset is big enough for that to pay
     n_px = ds.camera.width * ds.camera.height * len(frames)
@@ -359,7 +372,8 @@ def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> p
             rows.append({"frame_id": int(fr.frame_id), "led_id": int(d.led_id[i]), "u_px": float(d.u[i]),
                          "v_px": float(d.v[i]), "area_px": float(d.area[i]), "flux": float(d.flux[i]),
                          "saturated": bool(d.saturated[i]),
-                         "confidence": float(d.confidence[i]) if d.confidence is not None else 1.0})
+                         "confidence": float(d.confidence[i]) if d.confidence is not None else 1.0,
+                         "truncated": bool(d.truncated[i]) if d.truncated is not None else False})
     return pd.DataFrame(rows, columns=DETECTION_COLUMNS)
 
 
@@ -377,7 +391,8 @@ def frame_observations(ds: Dataset, dets: pd.DataFrame) -> list[Observation]:
         else:
             d = Detections(g.led_id.to_numpy(int), g.u_px.to_numpy(float), g.v_px.to_numpy(float),
                            g.area_px.to_numpy(float), g.flux.to_numpy(float), g.saturated.to_numpy(bool),
-                           g.confidence.to_numpy(float))
+                           g.confidence.to_numpy(float),
+                           truncated=g.truncated.to_numpy(bool) if "truncated" in g else None)
         prior = imu_prior(imu.loc[fid], ds.scene) if fid in imu.index else None
         obs.append(Observation(str(fid), d, ds.camera, ds.leds, prior, ImageFile(str(ds.image_path(image))),
                                photometric))
@@ -391,9 +406,10 @@ def observation_detections(obs: Iterable[Observation]) -> pd.DataFrame:
     for o in obs:
         d = o.detections
         conf = d.confidence if d.confidence is not None else np.ones(len(d))
+        cut = d.truncated if d.truncated is not None else np.zeros(len(d), dtype=bool)
         parts.append(pd.DataFrame({"frame_id": int(o.frame_id), "led_id": d.led_id, "u_px": d.u,
                                    "v_px": d.v, "area_px": d.area, "flux": d.flux,
-                                   "saturated": d.saturated, "confidence": conf}))
+                                   "saturated": d.saturated, "confidence": conf, "truncated": cut}))
     if not parts:
         return pd.DataFrame(columns=DETECTION_COLUMNS)
     return pd.concat(parts, ignore_index=True)[DETECTION_COLUMNS]
@@ -464,6 +480,8 @@ def score(ds: Dataset, est: pd.DataFrame, dets: pd.DataFrame | None = None, *,
         crlb = scoring.frame_crlb(ds.truth_camera(), gt_pose, dets, ds.truth_leds(),
                                   ds.frames.set_index("frame_id").led_count.map(sigma))
         per_frame = per_frame.merge(crlb, on="frame_id", how="left")
+        if "truncated" in dets:
+            per_frame = per_frame.merge(scoring.cut_leds(dets, ds.frames.frame_id), on="frame_id", how="left")
     scored = scoring.score_frames(per_frame, fail_threshold_m)
     return scored, scoring.metrics(scored)
 

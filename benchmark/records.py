@@ -24,6 +24,8 @@ class Detections:
     saturated: np.ndarray    # (N,) bool: the blob has clipped pixels
     confidence: np.ndarray | None = None     # (N,) id confidence in [0, 1]
     frequency_hz: np.ndarray | None = None   # (N,) decoded frequency, where frequency ids are used
+    truncated: np.ndarray | None = None      # (N,) bool: the blob touches the image border (a cut
+                                             # LED: its centroid is not its image's); None: unknown
 
     def __len__(self) -> int:
         return len(self.led_id)
@@ -35,7 +37,8 @@ class Detections:
     def take(self, idx: np.ndarray) -> "Detections":
         pick = lambda a: None if a is None else np.asarray(a)[idx]  # noqa: E731
         return Detections(self.led_id[idx], self.u[idx], self.v[idx], self.area[idx], self.flux[idx],
-                          self.saturated[idx], pick(self.confidence), pick(self.frequency_hz))
+                          self.saturated[idx], pick(self.confidence), pick(self.frequency_hz),
+                          pick(self.truncated))
 
     @classmethod
     def empty(cls) -> "Detections":

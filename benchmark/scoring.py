@@ -68,6 +68,11 @@ METRIC_COLUMNS = ("n_frames", "n_ok", "n_no_estimate", "fail_rate", "fail_thresh
                   "crlb_rmse_x_m", "crlb_rmse_y_m", "crlb_rmse_z_m", "crlb_rmse_3d_m",
                   "crlb_rmse_3d_all_m", "efficiency")
 
+#: what :func:`metrics` adds where the scored frames say how many cut LEDs each held (``cut_leds``,
+#: :func:`cut_leds`): the frames holding one, and the success-only RMSE and the failure rate over
+#: the frames holding none
+CUT_COLUMNS = ("n_cut_frames", "rmse_3d_uncut_m", "fail_rate_uncut")
+
 # Only a detection further than this from its projected centre can be a gross outlier (a wrong
 # association, a merged blob); see centroid_sigma.
 GROSS_OUTLIER_MIN_PX = 3.0
@@ -146,6 +151,13 @@ def _group_metrics(g: pd.DataFrame) -> dict[str, Any]:
         "p90_m": float(np.percentile(pe, 90)) if pe.size else float("nan"),
         "max_m": float(pe.max()) if pe.size else float("nan"),
     }
+    if "cut_leds" in g:
+        cut = g["cut_leds"].to_numpy(dtype=float) > 0
+        whole = g[~cut]
+        ok = ~whole["failed"].to_numpy(dtype=bool)
+        row["n_cut_frames"] = int(cut.sum())
+        row["rmse_3d_uncut_m"] = _rms(whole["pe_m"].to_numpy(dtype=float)[ok])
+        row["fail_rate_uncut"] = float(whole["failed"].mean()) if len(whole) else float("nan")
     t = g["time_ms"].to_numpy(dtype=float) if "time_ms" in g else np.zeros(0)
     t = t[np.isfinite(t)]
     row["median_time_ms"] = float(np.median(t)) if t.size else float("nan")
@@ -175,7 +187,9 @@ def metrics(scored: pd.DataFrame, by: Sequence[str] | str = ("solver", "led_coun
     (NaN if its frames were scored with different ones);
     ``crlb_rmse_3d_m`` the bound over the same frames as the RMSE, ``crlb_rmse_3d_all_m`` over every
     frame of the group with a bound — solver-independent when ``by`` is a frame property;
-    ``crlb_rmse_{x,y,z}_m`` per axis where the per-frame ``crlb_{x,y,z}_m`` columns exist).  Works
+    ``crlb_rmse_{x,y,z}_m`` per axis where the per-frame ``crlb_{x,y,z}_m`` columns exist; and
+    :data:`CUT_COLUMNS` where the frames have ``cut_leds``: results without the frames that hold a
+    cut LED beside those over all of them).  Works
     with ``by=('solver', 'captured_leds')`` or with a ``scene`` column just the same.
     """
     by = [by] if isinstance(by, str) else list(by)
@@ -185,8 +199,11 @@ def metrics(scored: pd.DataFrame, by: Sequence[str] | str = ("solver", "led_coun
         for key, g in scored.groupby(by, sort=True, dropna=False):
             key = key if isinstance(key, tuple) else (key,)
             rows.append({**dict(zip(by, key)), **_group_metrics(g)})
-    out = pd.DataFrame(rows, columns=[*by, *METRIC_COLUMNS])
+    cut = CUT_COLUMNS if "cut_leds" in scored else ()
+    out = pd.DataFrame(rows, columns=[*by, *METRIC_COLUMNS, *cut])
     out["n_frames"] = out["n_frames"].astype(int)
+    if cut:
+        out["n_cut_frames"] = out["n_cut_frames"].astype(int)
     out["n_ok"] = out["n_ok"].astype(int)
     out["n_no_estimate"] = out["n_no_estimate"].astype(int)
     return out.reset_index(drop=True)
@@ -318,6 +335,15 @@ def frame_crlb(camera: Camera, truth: pd.DataFrame, used_leds: pd.DataFrame,
 
 
 # ------------------------------------------------------------------------------ centroid noise
+def cut_leds(detections: pd.DataFrame, frame_ids) -> pd.DataFrame:
+    """``frame_id, cut_leds``: how many detections with an id each frame of ``frame_ids`` holds
+    that are cut by the frame edge (the detections' ``truncated``; 0 where it has none)."""
+    d = detections[detections["led_id"] >= 0] if len(detections) else detections
+    n = d[d["truncated"].astype(bool)].groupby("frame_id").size() if len(d) else pd.Series(dtype=int)
+    fids = pd.Series(list(frame_ids), name="frame_id")
+    return pd.DataFrame({"frame_id": fids, "cut_leds": fids.map(n).fillna(0).astype(int)})
+
+
 def centroid_residuals(detections: pd.DataFrame, led_pixels: pd.DataFrame) -> pd.DataFrame:
     """Detections matched to their projected centres on (frame_id, led_id): ``du, dv`` in pixels.
 

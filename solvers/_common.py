@@ -3,7 +3,11 @@
 Input preparation (:func:`prepare`)
     Detections whose id is −1 or not on the LED map, or whose pixel is not finite, are dropped and
     listed in ``info['dropped']``; a solver that then has fewer LEDs than it needs fails with a
-    reason that says so.  LEDs whose world points are collinear (or coincident) fail: the camera
+    reason that says so.  A blob cut by the frame edge (``Detections.truncated``) has a centroid
+    biased towards the inside of the frame: by default (``truncated='spare'``) such blobs are
+    dropped (and listed) when at least ``min_leds`` others remain, and used otherwise, so that a
+    cut LED costs accuracy only where the frame would fail without it; ``'skip'`` always drops
+    them, ``'keep'`` always uses them.  LEDs whose world points are collinear (or coincident) fail: the camera
     could then be anywhere on a circle about the line.
 
 Pose checks (:func:`check_pose`)
@@ -120,9 +124,33 @@ class Prepared:
                         None if xn is None else xn[k])
 
 
-def prepare(obs: Observation, min_leds: int, *, solver: str, check_collinear: bool = True) -> Prepared:
+TRUNCATED = ("spare", "skip", "keep")
+
+
+def prepare(obs: Observation, min_leds: int, *, solver: str, check_collinear: bool = True,
+            truncated: str = "spare") -> Prepared:
     """Usable detections of ``obs`` (see the module docstring); raises :class:`Degenerate`."""
     det = obs.detections
+    cut = None if det.truncated is None else np.asarray(det.truncated, dtype=bool)
+    if cut is None or truncated == "keep" or not cut.any():
+        return _prepare(obs, det, min_leds, solver, check_collinear)
+    if truncated not in TRUNCATED:
+        raise ValueError(f"truncated: {truncated!r} is not one of {', '.join(TRUNCATED)}")
+    keep = np.nonzero(~cut)[0]
+    try:
+        prep = _prepare(obs, det.take(keep), min_leds, solver, check_collinear)
+    except Degenerate as exc:
+        if truncated == "skip":
+            raise Degenerate(f"{exc}; {int(cut.sum())} cut by the frame edge skipped") from None
+        return _prepare(obs, det, min_leds, solver, check_collinear)
+    info = dict(prep.info)
+    info["dropped"] = {**info.get("dropped", {}),
+                       "cut by the frame edge": np.asarray(det.led_id)[cut].astype(int).tolist()}
+    return Prepared(prep.ids, prep.uv, prep.X, keep[prep.index], prep.camera, info, prep.xn_known)
+
+
+def _prepare(obs: Observation, det, min_leds: int, solver: str, check_collinear: bool) -> Prepared:
+    """:func:`prepare` on the detections ``det`` (those of ``obs``, or some of them)."""
     n0 = len(det)
     if n0 == 0:
         raise Degenerate("no LEDs detected")

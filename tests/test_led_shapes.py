@@ -133,9 +133,6 @@ def test_visible_uses_the_fixture_normal():
 
 
 # ----------------------------------------------------------------------------- the renders
-pytest.importorskip("mitsuba")
-
-
 CASES = {"disk": (SHAPES["disk"], None, None),
          "rectangle": (SHAPES["rectangle"], 25.0, None),
          "linear": (SHAPES["linear"], [10.0 * i for i in range(9)], None),
@@ -147,6 +144,7 @@ CASES = {"disk": (SHAPES["disk"], None, None),
 @pytest.fixture(scope="module", params=list(CASES))
 def direct(request):
     """The direct image (radiance, no bounce) of three LEDs of each case, ci-small at half scale."""
+    pytest.importorskip("mitsuba")
     import benchmark.render as R
     from benchmark.render import builder
     shape, yaw, tilt = CASES[request.param]
@@ -177,3 +175,55 @@ def test_rendered_centroid_is_the_exact_image_centroid(direct):
         if name == "ring":      # the hole is dark
             u0, v0 = cam.project(ax[i][0][None], pose.R_wc, pose.C)[0]
             assert ch[int(round(v0)), int(round(u0))] == 0.0
+
+
+# --------------------------------------------------------------------------- the detector
+def _striped(cx, cy, shape, period, phase, H=240, W=320, ss=8, box=40):
+    """A synthetic blob (no renderer): the exact pixel coverage of a shape centred at (cx, cy)
+    in pixels (``('rect', w, h, yaw)`` or ``('ring', r_in, r_out)``), supersampled, times a
+    rolling shutter's square-wave line gains (lit 1, dark 0.03) of ``period`` lines."""
+    o = (np.arange(ss) + 0.5) / ss - 0.5
+    x0, y0 = int(cx) - box, int(cy) - box
+    yy, xx = np.mgrid[y0:y0 + 2 * box, x0:x0 + 2 * box]
+    X = xx[..., None, None] + o[None, None, None, :] - cx
+    Y = yy[..., None, None] + o[None, None, :, None] - cy
+    if shape[0] == "rect":
+        c, s = np.cos(shape[3]), np.sin(shape[3])
+        inside = (np.abs(c * X + s * Y) <= shape[1] / 2) & (np.abs(-s * X + c * Y) <= shape[2] / 2)
+    else:
+        r2 = X * X + Y * Y
+        inside = (r2 <= shape[2] ** 2) & (r2 >= shape[1] ** 2)
+    cov = np.zeros((H, W))
+    cov[y0:y0 + 2 * box, x0:x0 + 2 * box] = inside.mean((2, 3))
+    gain = np.where(((np.arange(H) + phase) % period) < period / 2, 1.0, 0.03)
+    yy, xx = np.mgrid[0:H, 0:W]
+    return cov * gain[:, None], np.array([(cov * xx).sum(), (cov * yy).sum()]) / cov.sum()
+
+
+@pytest.mark.parametrize("shape,model,rms_max,rms_disk_min", [
+    (("rect", 30.0, 18.0, 0.3), "any", 0.3, 1.0),     # measured: any 0.16/0.21 px, disk fit 0.29/1.18
+    (("rect", 30.0, 18.0, 0.9), "any", 0.3, 1.0),     # any 0.16/0.23, disk fit 0.82/1.26
+    (("ring", 6.0, 12.0), "disk", 0.1, None)])        # disk fit 0.01/0.06 (any: 0.005/0.82)
+def test_detector_centre_of_striped_panels_and_rings(shape, model, rms_max, rms_disk_min):
+    """Over the stripes' phase (16 phases of an 8-line period): the detector's centre against
+    the blob's exact image centroid, for the model :func:`benchmark.pipeline.detect_params`
+    picks, unbiased (the mean over phases) and within ``rms_max`` px rms per axis; on a panel the
+    disk fit errs by more than ``rms_disk_min`` along the stripes."""
+    from benchmark import detect as D
+    from benchmark.detect import DetectParams
+    from benchmark.geometry import LedMap
+    cam = Camera.from_spec(load_scene(os.path.join(ROOT, "scenes", "ci-small.yaml")).camera, 0.5)
+    leds = LedMap(np.arange(1), np.zeros((1, 3)), np.full(1, 0.1), np.zeros(1))
+    err = {"disk": [], "any": []}
+    for phase in np.arange(0, 8, 0.5):
+        cov, want = _striped(160.3, 120.6, shape, 8, phase)
+        for m in err:
+            d = D.detect(20 + 800 * cov, cam, leds, black_level=20, mode="oracle",
+                         expected={0: tuple(want)}, gate_px=20, params=DetectParams(shape_model=m))
+            assert len(d) == 1          # one blob: a ring's hole and the dark stripes split nothing
+            err[m].append((d.u[0] - want[0], d.v[0] - want[1]))
+    e = np.array(err[model])
+    assert np.all(np.abs(e.mean(0)) < 0.05), e.mean(0)
+    assert np.all(np.sqrt((e ** 2).mean(0)) < rms_max), np.sqrt((e ** 2).mean(0))
+    if rms_disk_min is not None:
+        assert np.sqrt((np.array(err["disk"]) ** 2).mean(0)).max() > rms_disk_min

@@ -115,10 +115,22 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     if not crops:
         return Detections.empty()
     found = measure_blobs(fr, crops, saturation_level(fr, crops, params), aspect, fast, params)
+    if params.shape_model != "disk":      # a panel, a linear fixture or a ring: no disk to fit
+        from .shapes import recentre
+        found = recentre(fr, crops, found, params)
+    cut = np.array([touches_border(c, fr.W, fr.H) for c in crops], dtype=bool)
     if mode == "oracle":
-        return _detections(found, *oracle_ids(found, expected, gate_px), None)
+        return _detections(found, *oracle_ids(found, expected, gate_px), None, cut)
     ids, conf, fhz = decoded_ids(found, leds, row_time, modulation)
-    return _detections(found, ids, conf, fhz if (frequencies(leds) > 0).any() else None)
+    return _detections(found, ids, conf, fhz if (frequencies(leds) > 0).any() else None, cut)
+
+
+def touches_border(c, W: int, H: int) -> bool:
+    """Whether a blob's lit pixels reach the image's outermost row or column: the LED may be cut
+    by the frame edge (``Detections.truncated``)."""
+    ys, xs = np.nonzero(c.m)
+    return bool(len(xs) and (c.x0 + xs.min() == 0 or c.y0 + ys.min() == 0
+                             or c.x0 + xs.max() == W - 1 or c.y0 + ys.max() == H - 1))
 
 
 def _mode(mode: str | None, expected) -> str:
@@ -130,10 +142,10 @@ def _mode(mode: str | None, expected) -> str:
 
 
 def _detections(found: list[Measured], ids: np.ndarray, conf: np.ndarray,
-                fhz: np.ndarray | None) -> Detections:
+                fhz: np.ndarray | None, cut: np.ndarray) -> Detections:
     return Detections(ids, np.asarray([m.u for m in found]), np.asarray([m.v for m in found]),
                       np.asarray([m.area for m in found]), np.asarray([m.flux for m in found]),
-                      np.asarray([m.saturated for m in found], dtype=bool), conf, fhz)
+                      np.asarray([m.saturated for m in found], dtype=bool), conf, fhz, cut)
 
 
 # ---------------------------------------------------------------------------------- files (CLI)
@@ -151,8 +163,8 @@ def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decode
                 black_level: float = 0.0, saturation_dn: float | None = None):
     """``occbench detect``: an image file + camera.json + leds.csv → one row per LED found.
 
-    Columns ``led_id, u_px, v_px, area_px, flux, saturated, confidence`` and, for frequency ids,
-    ``frequency_hz``.  Bad files raise :class:`~benchmark.errors.DetectError` with one line naming
+    Columns ``led_id, u_px, v_px, area_px, flux, saturated, confidence``, for frequency ids
+    ``frequency_hz``, and ``truncated`` (the blob touches the image border).  Bad files raise :class:`~benchmark.errors.DetectError` with one line naming
     the file and the problem.  The readers' notes are dropped: :func:`read_inputs` gives them.
     """
     inputs = read_inputs(image_path, camera_json_path, leds_csv_path)
@@ -169,6 +181,8 @@ def detections_frame(det: Detections):
          "confidence": det.confidence if det.confidence is not None else np.ones(len(det))}
     if det.frequency_hz is not None:
         d["frequency_hz"] = det.frequency_hz
+    if det.truncated is not None:
+        d["truncated"] = det.truncated.astype(bool)
     return pd.DataFrame(d)
 
 

@@ -41,6 +41,9 @@ class DetectParams:
                                        # photo's smaller side where that is more)
     bg_span: int = 5                   # blocks: a bulb narrower than half of this many is not background
     noise_lag: int = 4                 # px between the pixels whose differences give a photo's noise
+    # the fixtures' shape (shapes.py): 'disk' (the disk fit) or 'any' (panels, linear fixtures,
+    # rings: each line's coverage, no shape model)
+    shape_model: str = "disk"
 
 
 DEFAULT_PARAMS = DetectParams()

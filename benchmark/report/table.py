@@ -71,6 +71,9 @@ COLUMNS: dict[str, Column] = {c.key: c for c in (
     Column("max_m", "max", "mm"), Column("crlb_rmse_3d_m", "CRLB_3D", "mm"),
     Column("efficiency", "efficiency", "eff"), Column("median_time_ms", "time (ms)", "ms"),
     Column("package_version", "version", "text"), Column("dataset_hash", "dataset", "hash"),
+    Column("n_cut_frames", "frames with a cut LED", "int"),
+    Column("rmse_3d_uncut_m", "RMSE_3D without them", "mm"),
+    Column("fail_rate_uncut", "failed without them", "pct"),
 )}
 
 LEADERBOARD_KEYS = ("rank", "solver", "led_count", "rmse_3d_m", "rmse_x_m", "rmse_y_m", "rmse_z_m",
