@@ -1,8 +1,10 @@
 """The Mitsuba scene of a :class:`benchmark.scene.Scene`.
 
 The room is a closed box of six inward-facing rectangles (floor, four walls, ceiling), grey
-diffuse with the reflectances of ``room.materials``.  Each LED is a downward-facing disk at
-``leds.height_m`` with the ceiling's diffuse BSDF and an area emitter; the optional ambient
+diffuse with the reflectances of ``room.materials``.  Each LED is a downward-facing fixture at
+``leds.height_m`` (``leds.shape``: a Mitsuba disk, a rectangle for a panel or a linear fixture, a
+mesh for a ring), turned by ``leds.yaw_deg`` and tilted by ``errors.led_tilt``, with the ceiling's
+diffuse BSDF and an area emitter; the optional ambient
 fixture (``room.ambient.type == 'fixture'``) is another such disk; an ambient window
 (``'window'``) is an emitting rectangle :data:`WINDOW_GAP_M` in front of its wall, facing into the
 room, with the walls' diffuse BSDF (dark, it is a piece of wall).  Every disk is present in every
