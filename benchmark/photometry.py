@@ -21,9 +21,28 @@ def led_radiance(luminous_flux_lm: float, radius_m: float) -> float:
     return luminous_flux_lm / (LUMINOUS_EFFICACY_LM_PER_W * math.pi * math.pi * radius_m ** 2)
 
 
-def shape_radiance(luminous_flux_lm: float, shape) -> float:
+def shape_radiance(luminous_flux_lm: float, shape, diffuser=None) -> float:
     """Radiance of a Lambertian fixture of any ``leds.shape``: L = Φ / (K π A), A its area
-    (a disk through :func:`led_radiance`, to the bit)."""
+    (a disk through :func:`led_radiance`, to the bit).  With a ``table`` diffuser
+    (``leds.diffuser``), the radiance along the normal, L₀ = Φ / (K 2π A ∫ t(θ) sin θ dθ), t the
+    table's relative intensity (the radiance towards θ is then L₀ t(θ) / (t(0) cos θ))."""
+    if diffuser is not None and diffuser.type == "table":
+        t0 = diffuser.relative_intensity[0]
+        return luminous_flux_lm * t0 / (LUMINOUS_EFFICACY_LM_PER_W * 2 * math.pi * shape.area_m2
+                                         * profile_integral(diffuser.angles_deg, diffuser.relative_intensity))
     if shape.type == "disk":
         return led_radiance(luminous_flux_lm, shape.radius_m)
     return luminous_flux_lm / (LUMINOUS_EFFICACY_LM_PER_W * math.pi * shape.area_m2)
+
+
+def profile_integral(angles_deg, values) -> float:
+    """∫₀^{π/2} t(θ) sin θ dθ of the piecewise-linear t through (``angles_deg``, ``values``),
+    exactly: on each piece t = a + bθ, and ∫ (a + bθ) sin θ dθ = −a cos θ + b (sin θ − θ cos θ)."""
+    th = [math.radians(a) for a in angles_deg]
+    total = 0.0
+    for (x0, y0), (x1, y1) in zip(zip(th, values), zip(th[1:], values[1:])):
+        b = (y1 - y0) / (x1 - x0)
+        a = y0 - b * x0
+        F = lambda x: -a * math.cos(x) + b * (math.sin(x) - x * math.cos(x))  # noqa: E731
+        total += F(x1) - F(x0)
+    return total

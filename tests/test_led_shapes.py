@@ -227,3 +227,123 @@ def test_detector_centre_of_striped_panels_and_rings(shape, model, rms_max, rms_
     assert np.all(np.sqrt((e ** 2).mean(0)) < rms_max), np.sqrt((e ** 2).mean(0))
     if rms_disk_min is not None:
         assert np.sqrt((np.array(err["disk"]) ** 2).mean(0)).max() > rms_disk_min
+
+
+# ----------------------------------------------------------------------------- the diffuser
+TABLE = {"type": "table", "angles_deg": [0, 30, 60, 90], "relative_intensity": [2.0, 1.8, 0.6, 0.0]}
+
+
+def _profile(theta):
+    """The table's radiance factor t(θ) / (t(0) cos θ), in numpy."""
+    t = np.interp(np.degrees(theta), TABLE["angles_deg"], TABLE["relative_intensity"]) / 2.0
+    return t / np.cos(theta)
+
+
+def profiled(shape=SHAPES["disk"]):
+    d = shaped(shape).to_dict()
+    d["leds"]["diffuser"] = TABLE
+    return scene_from_dict(d)
+
+
+def test_diffuser_validates_and_normalises_the_flux():
+    from benchmark.errors import SceneError
+    from benchmark.photometry import LUMINOUS_EFFICACY_LM_PER_W as K
+    from benchmark.photometry import profile_integral
+    assert "diffuser" not in shaped(SHAPES["disk"]).to_dict()["leds"]
+    for bad, why in (({"type": "table", "angles_deg": [0, 90], "relative_intensity": [1, 0.2]}, "0 at 90"),
+                     ({"type": "table", "angles_deg": [0, 50, 40, 90], "relative_intensity": [1, 1, 1, 0]},
+                      "increase"),
+                     ({"type": "lambertian", "angles_deg": [0, 90]}, "only for type table")):
+        d = shaped(SHAPES["disk"]).to_dict()
+        d["leds"]["diffuser"] = bad
+        with pytest.raises(SceneError, match=why):
+            scene_from_dict(d)
+    # the exact integral against a fine quadrature; a cos table is Lambertian (the same radiance)
+    th = np.linspace(0, np.pi / 2, 200001)
+    t = np.interp(np.degrees(th), TABLE["angles_deg"], TABLE["relative_intensity"])
+    f = t * np.sin(th)
+    assert profile_integral(TABLE["angles_deg"], TABLE["relative_intensity"]) == pytest.approx(
+        (f[1:] + f[:-1]).sum() / 2 * (th[1] - th[0]), rel=1e-9)
+    s = profiled()
+    L0 = shape_radiance(450.0, s.leds.shape, s.leds.diffuser)
+    # Φ = ∫ L(θ) cos θ dΩ A, by quadrature over the hemisphere
+    Lth = L0 * _profile(th[:-1]) * np.cos(th[:-1])
+    flux_w = s.leds.shape.area_m2 * 2 * np.pi * ((Lth * np.sin(th[:-1])).sum() * (th[1] - th[0]))
+    assert flux_w * K == pytest.approx(450.0, rel=1e-4)
+
+
+@pytest.fixture(scope="module")
+def profiled_render():
+    pytest.importorskip("mitsuba")
+    import benchmark.render as R
+    from benchmark.render import builder
+    scene = profiled()
+    cam = Camera.from_spec(scene.camera, 0.5)
+    r = R._renderer(scene, cam)
+    return scene, cam, r, R, builder
+
+
+def test_profiled_fixture_shows_its_radiance_at_its_angle(profiled_render):
+    """The direct image of a fixture with a table diffuser: each interior pixel's radiance is
+    L₀ t(θ) / (t(0) cos θ) at the angle θ of its own ray from the fixture's normal."""
+    import scipy.ndimage as ndi
+    scene, cam, r, R, builder = profiled_render
+    from benchmark.geometry import Pose, phone_rotation
+    L0 = shape_radiance(scene.leds.luminous_flux_lm, scene.leds.shape, scene.leds.diffuser)
+    # a phone off to one side and tilted, so that the LEDs are seen from 20-50 degrees
+    pose = Pose(0, np.array([0.2, 0.3, 0.6]), phone_rotation(0.3, np.radians(35), np.radians(50)))
+    with r.lock:
+        r.set_pose(pose)
+        r.set_emission({builder.led_key(i): i % 3 for i in range(9)})
+        img = r.render(spp=16, seed=1, integrator=r.integrator("path", max_depth=1))
+    lm = led_map(scene)
+    seen = []
+    for i in range(9):
+        ch = img[..., i % 3]
+        uv = cam.project(lm.positions[i][None], pose.R_wc, pose.C)[0]
+        if not cam.in_image(uv[None], 10.0)[0]:
+            continue
+        lab, _ = ndi.label(ch > 0)
+        here = lab == lab[int(round(uv[1])), int(round(uv[0]))]
+        inner = ndi.binary_erosion(here, iterations=2)
+        vv, uu = np.nonzero(inner)
+        xn = cam.undistort_normalized(np.column_stack([uu, vv]).astype(float))
+        d = np.column_stack([xn, np.ones(len(xn))]) @ pose.R_wc.T
+        X = pose.C + ((lm.positions[i][2] - pose.C[2]) / d[:, 2])[:, None] * d
+        to_cam = pose.C - X
+        theta = np.arccos(-to_cam[:, 2] / np.linalg.norm(to_cam, axis=1))     # normal (0, 0, -1)
+        want = L0 * _profile(theta)
+        assert np.abs(ch[vv, uu] / want - 1).max() < 2e-3, i
+        seen.append(np.degrees(theta).mean())
+    assert len(seen) >= 3 and max(seen) > 40 and min(seen) < 30, seen
+
+
+def test_profiled_fixture_lights_the_floor_by_its_intensity(profiled_render):
+    """Next-event estimation from the floor: the floor's radiance (one bounce: max_depth 2) is
+    ρ/π ∫ L(θ_e) cos θ_e cos θ_r / r² dA over the fixture, integrated here in numpy."""
+    scene, cam, r, R, builder = profiled_render
+    from benchmark.geometry import Pose, rot_x
+    lm = led_map(scene)
+    p = lm.positions[4]
+    pose = Pose(0, np.array([p[0], p[1], 1.0]), rot_x(np.pi))   # looking straight down
+    with r.lock:
+        r.set_pose(pose)
+        r.set_emission({builder.led_key(4): 0})
+        img = r.render(spp=64, seed=2, integrator=r.integrator("path", max_depth=2))[..., 0]
+    L0 = shape_radiance(scene.leds.luminous_flux_lm, scene.leds.shape, scene.leds.diffuser)
+    rho = scene.room.materials.floor.reflectance
+    rr, tt = np.meshgrid((np.arange(200) + 0.5) / 200 * scene.leds.shape.radius_m,
+                         (np.arange(256) + 0.5) / 256 * 2 * np.pi, indexing="ij")
+    E = np.c_[rr.ravel() * np.cos(tt.ravel()), rr.ravel() * np.sin(tt.ravel())] + p[:2]
+    dA = (scene.leds.shape.radius_m / 200) * rr.ravel() * (2 * np.pi / 256)
+    for du, dv in ((0, 0), (60, 0), (0, -70), (-90, 50)):
+        u, v = cam.width / 2 + du, cam.height / 2 + dv
+        xn = cam.undistort_normalized(np.array([[u, v]]))[0]
+        d = np.array([*xn, 1.0]) @ pose.R_wc.T
+        P = pose.C + (-pose.C[2] / d[2]) * d                     # the floor point
+        w = np.c_[E - P[:2], np.full(len(E), p[2])]
+        r2 = (w ** 2).sum(1)
+        cos = p[2] / np.sqrt(r2)                                 # at the fixture and at the floor
+        want = rho / np.pi * (L0 * _profile(np.arccos(cos)) * cos * cos / r2 * dA).sum()
+        got = img[int(v) - 2:int(v) + 3, int(u) - 2:int(u) + 3].mean()
+        assert got == pytest.approx(want, rel=1e-3), (du, dv, got / want)     # measured: 1e-4

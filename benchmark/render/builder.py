@@ -46,6 +46,7 @@ class Emitter:
     u: tuple = (1.0, 0.0, 0.0)   # a rectangle's first axis (world)
     half: tuple = (0.0, 0.0)     # a rectangle's half sizes along u and normal x u
     inner: float = 0.0           # a ring's inner radius
+    profile: tuple | None = None  # (angles_deg, relative intensity) of a table diffuser; None: Lambertian
 
 
 # wall -> (inward normal, the axis along the wall); the rectangle's second axis is n x u = +z
@@ -80,8 +81,10 @@ def emitters(scene: Scene) -> list[Emitter]:
     """The LEDs (ids 0..n-1 in order) then, where present, the ambient fixture."""
     L = scene.leds
     r = L.shape.radius_m
-    rad = shape_radiance(L.luminous_flux_lm, L.shape)
-    out = [Emitter(led_key(i), p, r, rad, **_shape_fields(L.shape))
+    rad = shape_radiance(L.luminous_flux_lm, L.shape, L.diffuser)
+    prof = ({"profile": (tuple(L.diffuser.angles_deg), tuple(L.diffuser.relative_intensity))}
+            if L.diffuser is not None and L.diffuser.type == "table" else {})
+    out = [Emitter(led_key(i), p, r, rad, **_shape_fields(L.shape), **prof)
            for i, p in enumerate(scene.led_positions())]
     axes = led_axes(scene, range(len(out)))
     if axes is not None:
@@ -193,10 +196,17 @@ def emitter_shapes(scene: Scene) -> dict:
             "to_world": mi.ScalarTransform4f(_frame(e.center, e.normal, e.u,
                                                     *(e.half if e.shape == "panel" else (e.radius,) * 2))),
             "bsdf": _diffuse(rho),
-            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [0.0, 0.0, 0.0]},
-                        "sampling_weight": 1.0},
+            "emitter": _emitter_dict(e),
         }
     return out
+
+
+def _emitter_dict(e: Emitter) -> dict:
+    """A dark area emitter: Lambertian (Mitsuba's ``area``), or with the fixture's diffuser table."""
+    if e.profile is not None:
+        from .diffuser import emitter_dict
+        return emitter_dict(*e.profile, e.key)
+    return {"type": "area", "radiance": {"type": "rgb", "value": [0.0, 0.0, 0.0]}, "sampling_weight": 1.0}
 
 
 RING_SEGMENTS = 512
@@ -227,8 +237,7 @@ def ring_mesh(mi, e: Emitter, bsdf: dict):
     verts, faces = ring_vertices(e)
     props = mi.Properties()
     props["bsdf"] = mi.load_dict(bsdf)
-    props["emitter"] = mi.load_dict({"type": "area", "radiance": {"type": "rgb", "value": [0.0, 0.0, 0.0]},
-                                     "sampling_weight": 1.0})
+    props["emitter"] = mi.load_dict(_emitter_dict(e))
     m = mi.Mesh(e.key, len(verts), len(faces), props=props)
     p = mi.traverse(m)
     p["vertex_positions"] = mi.Float(verts.astype(np.float32).ravel())

@@ -31,7 +31,7 @@ from .schema import (SCHEMA, Ambient, AmbientFixture, AmbientNone, AmbientWindow
                      Leds, ListLayout, Material, Materials, ModFrequency, ModNone, ModOok, Modulation,
                      Orientation, Person, Poses, RandomLayout, RandomPoses, Range, Render, Room,
                      Scene, SensorSpec, Shelf, Strict, Table, Texture, TiltDistribution,
-                     RectangleShape, LinearShape, RingShape, Shape)
+                     RectangleShape, LinearShape, RingShape, Shape, Diffuser)
 
 __all__ = [
     "SceneError", "LIGHT_SPEED_M_S", "LUMINOUS_EFFICACY_LM_PER_W", "MEAN_WAVELENGTH_M",
@@ -45,5 +45,5 @@ __all__ = [
     "Materials", "ModFrequency", "ModNone", "ModOok", "Modulation", "Orientation", "Person",
     "Poses", "RandomLayout", "RandomPoses", "Range", "Render", "Room", "Scene", "SensorSpec",
     "Shelf", "Strict", "Table", "Texture", "TiltDistribution", "RectangleShape", "LinearShape",
-    "RingShape", "Shape",
+    "RingShape", "Shape", "Diffuser",
 ]

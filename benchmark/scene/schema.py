@@ -283,6 +283,39 @@ Shape = Annotated[Union[DiskShape, RectangleShape, LinearShape, RingShape],
                   Field(discriminator="type")]
 
 
+class Diffuser(Strict):
+    """A fixture's angular profile (its diffuser): ``lambertian`` (radiance the same towards every
+    direction, intensity ∝ cos θ), or a ``table`` of the luminous intensity against the angle θ
+    from the fixture's normal, relative to any scale: ``angles_deg`` from 0 to 90, increasing,
+    and ``relative_intensity`` at each, linear in θ between them and 0 at 90° (a flat emitter's
+    radiance, intensity / (A cos θ), stays finite).  ``leds.luminous_flux_lm`` is the fixture's
+    whole output either way, so the table gives only its shape."""
+
+    type: Literal["lambertian", "table"]
+    angles_deg: list[Annotated[float, Field(ge=0, le=90, allow_inf_nan=False)]] | None = None
+    relative_intensity: list[NonNegFloat] | None = None
+
+    @model_validator(mode="after")
+    def _table(self) -> "Diffuser":
+        a, t = self.angles_deg, self.relative_intensity
+        if self.type == "lambertian":
+            if a is not None or t is not None:
+                raise ValueError("angles_deg, relative_intensity: only for type table")
+            return self
+        if a is None or t is None:
+            raise ValueError("a table needs angles_deg and relative_intensity")
+        if len(a) != len(t) or len(a) < 2:
+            raise ValueError(f"angles_deg and relative_intensity need the same number (>= 2) of "
+                             f"values (got {len(a)} and {len(t)})")
+        if a[0] != 0 or a[-1] != 90 or any(y <= x for x, y in zip(a, a[1:])):
+            raise ValueError("angles_deg: must increase from 0 to 90")
+        if t[-1] != 0:
+            raise ValueError("relative_intensity: must be 0 at 90 degrees (a flat fixture)")
+        if max(t) <= 0:
+            raise ValueError("relative_intensity: all zero")
+        return self
+
+
 class ModNone(Strict):
     type: Literal["none"]
 
@@ -309,9 +342,10 @@ class Leds(Extensible):
     """The modulated fixtures.  ``yaw_deg``: each fixture turned about its normal (one angle for
     all, or a list with one per LED; a shape's x axis is world x turned by it); off unless named,
     so a scene without it dumps as before.  A tilted fixture (``errors.led_tilt``) is turned by
-    its yaw first, then tilted."""
+    its yaw first, then tilted.  ``diffuser``: the fixtures' angular profile (Lambertian unless
+    named, :class:`Diffuser`)."""
 
-    _omit: ClassVar[tuple[str, ...]] = ("yaw_deg",)
+    _omit: ClassVar[tuple[str, ...]] = ("yaw_deg", "diffuser")
 
     layout: Layout
     height_m: PosFloat
@@ -321,6 +355,7 @@ class Leds(Extensible):
     counts: list[Annotated[int, Field(ge=1)]] | None = Field(default=None, min_length=1)
     modulation: Modulation = ModNone(type="none")
     yaw_deg: Float | list[Float] | None = None
+    diffuser: Diffuser | None = None       # None: Lambertian, as before the key existed
 
     def yaws_rad(self) -> np.ndarray | None:
         """(n,) each fixture's yaw in radians, or None when ``yaw_deg`` is not named."""
