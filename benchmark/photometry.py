@@ -7,6 +7,9 @@ spectrum; the sensor counts photons of energy ``h c / λ̄``, λ̄ the spectrum'
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
+import numpy as np
 
 # A phosphor-white LED's luminous efficacy of radiation, and the mean wavelength of its spectrum.
 LUMINOUS_EFFICACY_LM_PER_W = 300.0
@@ -24,7 +27,7 @@ def led_radiance(luminous_flux_lm: float, radius_m: float) -> float:
 def shape_radiance(luminous_flux_lm: float, shape, diffuser=None) -> float:
     """Radiance of a Lambertian fixture of any ``leds.shape``: L = Φ / (K π A), A its area
     (a disk through :func:`led_radiance`, to the bit).  With a ``table`` diffuser
-    (``leds.diffuser``), the radiance along the normal, L₀ = Φ / (K 2π A ∫ t(θ) sin θ dθ), t the
+    (``leds.diffuser``), the radiance along the normal, L₀ = Φ t(0) / (K 2π A ∫ t(θ) sin θ dθ), t the
     table's relative intensity (the radiance towards θ is then L₀ t(θ) / (t(0) cos θ))."""
     if diffuser is not None and diffuser.type == "table":
         t0 = diffuser.relative_intensity[0]
@@ -46,3 +49,25 @@ def profile_integral(angles_deg, values) -> float:
         F = lambda x: -a * math.cos(x) + b * (math.sin(x) - x * math.cos(x))  # noqa: E731
         total += F(x1) - F(x0)
     return total
+
+
+@dataclass(frozen=True)
+class ToneCurve:
+    """An ISP's tone curve undone: output value → linear DN above black, as the photometric
+    contract (``benchmark.sensor.photometric_calibration``) states it for a non-linear output:
+    ``(white_dn − black) · (out / out_max) ** gamma``.  A blob's flux must be summed in this
+    domain: summed gamma-encoded values are not proportional to the light."""
+    gamma: float
+    out_max: float
+    white_dn: float            # linear DN above black at ``out_max``
+
+    def __call__(self, out: np.ndarray) -> np.ndarray:
+        return self.white_dn * (np.clip(out, 0.0, None) / self.out_max) ** self.gamma
+
+    @classmethod
+    def from_photometric(cls, photometric: dict) -> "ToneCurve | None":
+        """The curve of a camera.json's ``photometric`` block; None when its output is linear."""
+        if photometric.get("linear", True):
+            return None
+        return cls(float(photometric["gamma"]), float(photometric["out_max"]),
+                   float(photometric["white_dn"]) - float(photometric["raw_black_level_dn"]))
