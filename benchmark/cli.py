@@ -87,6 +87,11 @@ def _render_args(p: argparse.ArgumentParser) -> None:
                         "all cores")
     g.add_argument("--scheduler", metavar="ADDR", help="address of a running Dask scheduler, "
                    "e.g. tcp://host:8786 (with --executor dask)")
+    g.add_argument("--writes", choices=("auto", "client", "workers"), default="auto",
+                   help="who writes the frames into --out: client (this process receives every "
+                        "byte), workers (each writes its own files and sends back their hashes; "
+                        "their file system must see --out at the same path), or auto (default: "
+                        "workers for --workers N and a dask LocalCluster, client otherwise)")
 
 
 def _eval_args(p: argparse.ArgumentParser) -> None:
@@ -254,7 +259,8 @@ def _render_kw(args) -> dict:
     if args.executor != "dask" and args.scheduler:
         raise UsageError("--scheduler goes with --executor dask")
     return dict(resume=args.resume, keep_layers=args.keep_layers, executor=args.executor,
-                workers=args.workers, scheduler=args.scheduler, max_poses=args.max_poses)
+                workers=args.workers, scheduler=args.scheduler, max_poses=args.max_poses,
+                writes=args.writes)
 
 
 def _print_table(table, out: Path) -> None:

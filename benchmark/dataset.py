@@ -290,16 +290,24 @@ class DatasetWriter:
 
     def write(self, rel: str, data: bytes | str) -> str:
         raw = data.encode() if isinstance(data, str) else data
+        atomic_write(self._checked(rel), raw)
+        self.record(rel, {"sha256": sha256_bytes(raw), "bytes": len(raw)})
+        return self.manifest["files"][rel]["sha256"]
+
+    def record(self, rel: str, entry: dict) -> None:
+        """Record ``rel`` as finished, as ``entry`` (sha256, bytes) says: a file this writer wrote,
+        or one a worker wrote into the dataset's store (:func:`benchmark.store.put_files`)."""
+        self._checked(rel)
+        self.manifest["files"][rel] = {"sha256": str(entry["sha256"]), "bytes": int(entry["bytes"])}
+        if self._journal_fd is not None:      # one write(2) per record: whole lines, in order
+            os.write(self._journal_fd, json.dumps({"file": rel, **self.manifest["files"][rel]}).encode() + b"\n")
+
+    def _checked(self, rel: str) -> Path:
+        """``rel``'s path in the dataset, refusing a name outside it or one the writer keeps."""
         path = safe_relpath(self.root, rel, "dataset")
         if _own_file(path.name) or rel == MANIFEST:
             raise DatasetError(f"dataset: {rel!r} is a name the writer keeps for itself")
-        atomic_write(path, raw)
-        digest = sha256_bytes(raw)
-        self.manifest["files"][rel] = {"sha256": digest, "bytes": len(raw)}
-        if self._journal_fd is not None:      # one write(2) per record: whole lines, in order
-            os.write(self._journal_fd, json.dumps({"file": rel, "sha256": digest,
-                                                   "bytes": len(raw)}).encode() + b"\n")
-        return digest
+        return path
 
     def adopt(self, rel: str, src: Path, entry: dict) -> None:
         """Take ``src`` (a verified file of another dataset, its manifest ``entry``) as ``rel``:
@@ -313,9 +321,7 @@ class DatasetWriter:
             atomic_write(path, Path(src).read_bytes())
         else:
             os.replace(tmp, path)
-        self.manifest["files"][rel] = {"sha256": str(entry["sha256"]), "bytes": int(entry["bytes"])}
-        if self._journal_fd is not None:
-            os.write(self._journal_fd, json.dumps({"file": rel, **self.manifest["files"][rel]}).encode() + b"\n")
+        self.record(rel, entry)
 
     def write_table(self, rel: str, df: pd.DataFrame) -> str:
         return self.write(rel, csv_bytes(df))

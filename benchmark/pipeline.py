@@ -36,6 +36,7 @@ from .proc import apply_drjit_threads, cores, tune_malloc
 from .records import Detections, ImageFile, ImuPrior, Observation
 from .scene import Scene
 from .seeds import rng
+from .store import run_and_put
 from .sensor import Sensor, compose, encode, photometric_calibration
 
 # The imports left inside functions are the heavy ones, made only where they are first needed, so
@@ -202,9 +203,12 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
 
 def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_layers: bool = False,
                    progress: bool = True, executor: str = "local", workers: int | None = None,
-                   scheduler: str | None = None, max_poses: int | None = None) -> Path:
-    """Render ``scene`` into the dataset folder ``out``; a rerun does only what is missing."""
+                   scheduler: str | None = None, max_poses: int | None = None,
+                   writes: str = "auto") -> Path:
+    """Render ``scene`` into the dataset folder ``out``; a rerun does only what is missing.
+    ``writes``: who writes the frames into ``out`` (:func:`worker_writes`)."""
     out = Path(out)
+    worker_writes(writes, executor, workers, scheduler)      # a bad value refused before any work
     frames = plan(scene)
     sparse = sparse_poses(scene, frames)
     if sparse:
@@ -230,10 +234,10 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
         log.info("resuming: %d of %d poses already rendered", len(pose_ids) - len(todo), len(pose_ids))
     writer.commit("partial")
 
-    def write_pose(files: dict[str, bytes]) -> None:
+    def write_pose(files: dict[str, bytes | dict]) -> None:
         t = time.perf_counter()
-        for rel, data in files.items():
-            writer.write(rel, data)
+        for rel, data in files.items():     # a worker that wrote its files sent their entries
+            writer.record(rel, data) if isinstance(data, dict) else writer.write(rel, data)
         writer.commit("partial")
         render_times.add(write_s=time.perf_counter() - t)
 
@@ -248,8 +252,11 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
                 queued.pop(0).result()          # (raises a failed write's error)
             queued.append(wpool.submit(write_pose, files))
 
-        tasks = [(pid, (scene, by_pose[pid][0].pose, by_pose[pid], keep_layers)) for pid in todo]
-        run_tasks(render_pose_frames, tasks, finished, executor=executor, workers=workers,
+        fn, head = render_pose_frames, ()
+        if worker_writes(writes, executor, workers, scheduler):
+            fn, head = run_and_put, (str(out.resolve()), render_pose_frames)
+        tasks = [(pid, (*head, scene, by_pose[pid][0].pose, by_pose[pid], keep_layers)) for pid in todo]
+        run_tasks(fn, tasks, finished, executor=executor, workers=workers,
                   scheduler=scheduler, progress=progress, unit="pose",
                   frames_per_task=len(scene.leds.led_counts), desc=f"render {scene.name}")
         for f in queued:
@@ -259,6 +266,21 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
     write_tables(writer, scene, all_frames)
     writer.commit("complete", poses=len(pose_ids))   # `occbench render DATASET` repairs as many
     return out
+
+
+WRITES = ("auto", "client", "workers")
+
+
+def worker_writes(writes: str, executor: str, workers: int | None, scheduler: str | None) -> bool:
+    """Whether the workers write their files into the dataset themselves (and send back only
+    names, sizes and hashes) rather than send the bytes to this process.  ``auto``: they do in a
+    local pool or a Dask ``LocalCluster`` (the same file system), not in this process nor on an
+    external cluster, whose workers may not see the folder (``workers`` says they do)."""
+    if writes not in WRITES:
+        raise UsageError(f"--writes: {writes!r} is not one of {', '.join(WRITES)}")
+    if writes != "auto":
+        return writes == "workers"
+    return (executor == "dask" and not scheduler) or (executor == "local" and (workers or 1) > 1)
 
 
 def write_tables(writer: DatasetWriter, scene: Scene, frames: Sequence[FramePlan]) -> None:

@@ -11,17 +11,47 @@ pytest.importorskip("distributed")
 TINY = ["--scale", "0.25", "--spp", "4"]     # ci-small: 4 poses, 8 frames
 
 
-def test_local_pool_and_dask_give_identical_datasets(tmp_path):
-    runs = {"local": [], "pool2": ["--workers", "2"], "dask2": ["--executor", "dask", "--workers", "2"]}
-    manifests = {}
+def test_local_pool_and_dask_give_identical_datasets_whoever_writes(tmp_path, monkeypatch):
+    """Bytes back to the client or written by the workers: the same manifest, the same files."""
+    from benchmark.dataset import DatasetWriter
+
+    client_wrote = []            # images this process received and wrote
+    write = DatasetWriter.write
+    monkeypatch.setattr(DatasetWriter, "write", lambda self, rel, data: (
+        client_wrote.append(rel) if rel.startswith("images/") else None, write(self, rel, data))[1])
+    runs = {"local": [], "local-workers": ["--writes", "workers"],
+            "pool2": ["--workers", "2"], "pool2-client": ["--workers", "2", "--writes", "client"],
+            "dask2": ["--executor", "dask", "--workers", "2"],
+            "dask2-client": ["--executor", "dask", "--workers", "2", "--writes", "client"]}
+    manifests, contents = {}, {}
     for name, extra in runs.items():
         out = tmp_path / name
+        client_wrote.clear()
         assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(out), *TINY, *extra]) == 0
+        assert len(client_wrote) == (8 if name in ("local", "pool2-client", "dask2-client") else 0), name
         manifests[name] = (out / "manifest.json").read_bytes()
-    assert manifests["pool2"] == manifests["local"]
-    assert manifests["dask2"] == manifests["local"]
+        contents[name] = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    for name in runs:
+        assert manifests[name] == manifests["local"], name
+        assert contents[name] == contents["local"], name
     files = json.loads(manifests["local"])["files"]
     assert sum(k.startswith("images/") for k in files) == 8
+    assert set(contents["local"]) == {*files, "manifest.json"}     # nothing the manifest omits
+
+
+def test_auto_writes_are_the_workers_only_where_they_share_this_file_system():
+    from benchmark.errors import UsageError
+    from benchmark.pipeline import worker_writes
+
+    assert not worker_writes("auto", "local", None, None)
+    assert not worker_writes("auto", "local", 1, None)
+    assert worker_writes("auto", "local", 2, None)
+    assert worker_writes("auto", "dask", 2, None)
+    assert not worker_writes("auto", "dask", None, "tcp://h:8786")
+    assert worker_writes("workers", "dask", None, "tcp://h:8786")
+    assert not worker_writes("client", "local", 4, None)
+    with pytest.raises(UsageError, match="--writes"):
+        worker_writes("both", "local", None, None)
 
 
 def test_dask_retries_failed_tasks_and_bounds_what_is_in_flight(tmp_path, monkeypatch):

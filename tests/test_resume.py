@@ -131,3 +131,56 @@ def test_two_writers_on_one_dataset_are_refused(tmp_path):
         p.send_signal(signal.SIGKILL)
         p.wait()
     DatasetWriter(root, load_scene("scenes/ci-small.yaml")).close()   # the lock died with it
+
+
+def _workers_of(pid):
+    """The pool's worker processes of the client ``pid`` (its spawned children)."""
+    out = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{task}/children") as f:
+            out += [int(c) for c in f.read().split()]
+    return [c for c in out if b"spawn_main" in open(f"/proc/{c}/cmdline", "rb").read()]
+
+
+def _wait_for_a_frame(p, root, timeout_s=60.0):
+    """Until the run has written its first frame (the workers are busy rendering the next)."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout_s and p.poll() is None:
+        if any(n.endswith(".png") and not n.startswith(".") for _, _, ns in os.walk(root) for n in ns):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="finds the pool's workers in /proc")
+@pytest.mark.parametrize("victim", ["client", "worker"])
+def test_sigkill_in_the_worker_written_mode_then_resume_equals_a_clean_run(clean, tmp_path, victim):
+    """Workers write their frames into the dataset: a kill of the client (the journal's only
+    writer) or of a worker mid-run, then a rerun, gives the clean run's bytes."""
+    ref_root, _ = clean
+    root = tmp_path / "ds"
+    cmd = [*render_cmd(root), "--workers", "2", "--writes", "workers"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert _wait_for_a_frame(p, root), "the run finished or failed before its first frame"
+        if victim == "client":
+            p.send_signal(signal.SIGKILL)
+        else:
+            workers = _workers_of(p.pid)
+            assert workers, "no pool worker found"
+            os.kill(workers[0], signal.SIGKILL)
+        p.wait(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode != 0, "the run finished before the kill took effect"
+    ref = dataset_files(ref_root)
+    for rel, data in dataset_files(root).items():     # what a worker wrote is whole
+        if rel != "manifest.json":
+            assert data == ref[rel], f"partial or wrong file visible after a kill: {rel}"
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (root / "manifest.json").read_bytes() == (ref_root / "manifest.json").read_bytes()
+    assert dataset_files(root) == ref
+    open_dataset(root)
