@@ -78,12 +78,14 @@ def derive_dataset(base: Path, scene: Scene, out: Path) -> Path:
 
     src = open_dataset(base)
     writer = DatasetWriter(out, scene, resume=True)
-    frames = plan(scene)
+    n_shards = src.manifest["meta"].get("shards")
+    frames = plan(scene, n_shards)
     for rel, entry in src.manifest["files"].items():
-        if rel.startswith(("images/", "layers/")) and not writer.done(rel):
+        if rel.startswith(("images/", "layers/", "shards/")) and not writer.done(rel):
             writer.adopt(rel, base / rel, entry)
     write_tables(writer, scene, frames)
-    writer.commit("complete", poses=len({fr.pose.pose_id for fr in frames}), derived_from=str(base))
+    writer.commit("complete", poses=len({fr.pose.pose_id for fr in frames}), derived_from=str(base),
+                  **({"shards": n_shards} if n_shards else {}))
     return out
 
 

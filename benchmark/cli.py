@@ -87,6 +87,10 @@ def _render_args(p: argparse.ArgumentParser) -> None:
                         "all cores")
     g.add_argument("--scheduler", metavar="ADDR", help="address of a running Dask scheduler, "
                    "e.g. tcp://host:8786 (with --executor dask)")
+    g.add_argument("--shards", type=_count, metavar="N",
+                   help="store the frames in N tar shards (WebDataset naming: frame_000123.png and "
+                        "frame_000123.json with its solver inputs) instead of images/; a task "
+                        "renders one shard")
     g.add_argument("--writes", choices=("auto", "client", "workers"), default="auto",
                    help="who writes the frames into --out: client (this process receives every "
                         "byte), workers (each writes its own files and sends back their hashes; "
@@ -237,6 +241,8 @@ def _scene(args):
         if (getattr(args, "max_poses", None) is None and getattr(args, "max_frames", None) is None
                 and isinstance(meta.get("poses"), int)):
             args.max_poses = meta["poses"]
+        if getattr(args, "shards", None) is None and isinstance(meta.get("shards"), int):
+            args.shards = meta["shards"]
     else:
         scene = load_scene(args.scene, seed=getattr(args, "seed", None))
     over = {}
@@ -260,7 +266,7 @@ def _render_kw(args) -> dict:
         raise UsageError("--scheduler goes with --executor dask")
     return dict(resume=args.resume, keep_layers=args.keep_layers, executor=args.executor,
                 workers=args.workers, scheduler=args.scheduler, max_poses=args.max_poses,
-                writes=args.writes)
+                writes=args.writes, shards=args.shards)
 
 
 def _print_table(table, out: Path) -> None:

@@ -16,15 +16,17 @@ import os
 import re
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import pandas as pd
 
 from .camera import Camera
+from . import shards
 from .geometry import LedMap
+from .records import ImageFile, ShardMember
 from .scene import Scene, SceneError, scene_from_dict
 
 FORMAT = "occbench/dataset-v1"
@@ -33,7 +35,7 @@ log = logging.getLogger("occbench")
 # The modules whose code decides a dataset's bytes (the evaluator, the report and the solvers do
 # not): a change to any of them makes a dataset's frames the work of another renderer.
 PRODUCER_MODULES = ("camera", "dataset", "errors_model", "geometry", "motion", "occ", "occluders",
-                    "photometry", "pipeline", "proc", "realism", "scene", "seeds", "sensor",
+                    "photometry", "pipeline", "proc", "realism", "scene", "seeds", "sensor", "shards",
                     "sensor_kernel", "textures", "render")
 PRODUCER_LIBRARIES = ("mitsuba", "drjit", "numpy", "opencv-python-headless", "isal")
 MANIFEST = "manifest.json"
@@ -446,9 +448,19 @@ class Dataset:
     leds: LedMap
     frames: pd.DataFrame
     imu: pd.DataFrame
+    members: Mapping[str, tuple[int, int]] = field(default_factory=dict)   # shard member: (offset, size)
 
     def image_path(self, image: str) -> Path:
-        return safe_relpath(self.root, image, f"{self.root / 'frames.csv'}")
+        """A frame's image file (the plain layout; in a shard, the shard's file)."""
+        sh = shards.split(image)
+        return safe_relpath(self.root, sh[0] if sh else image, f"{self.root / 'frames.csv'}")
+
+    def image(self, image: str) -> "ImageFile | ShardMember":
+        """A frame's image, either layout: called, it decodes; ``.read()`` gives its bytes."""
+        if image not in self.members:
+            return ImageFile(str(self.image_path(image)))
+        offset, size = self.members[image]
+        return ShardMember(str(self.image_path(image)), shards.split(image)[1], offset, size)
 
     def truth(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         """Ground truth and projected LED centres: for the scorer (and oracle association) only."""
@@ -565,12 +577,17 @@ def open_dataset(root: str | Path, *, verify: bool = True) -> Dataset:
     imu = read_table(root / "imu.csv", TABLES["imu.csv"])
     _unique(root / "leds.csv", leds_df, "led_id")
     _unique(root / "frames.csv", frames, "frame_id")
+    members = {}
+    for rel in files:
+        if shards.is_shard(rel):
+            members.update(shards.index(root / rel, rel))
     for i, rel in enumerate(frames["image"]):
-        if rel not in files:
+        if rel not in files and rel not in members:
             raise DatasetError(f"{root / 'frames.csv'}: row {i + 2}: image {rel!r} is not in the manifest")
-    _check_consistency(root, scene, camera, camera_json, leds_df, frames, imu)
-    leds = leds_from_table(leds_df, scene)
-    return Dataset(root, manifest, scene, camera, camera_json, leds, frames, imu)
+    ds = Dataset(root, manifest, scene, camera, camera_json, leds_from_table(leds_df, scene), frames, imu,
+                 members)
+    _check_consistency(ds, leds_df)
+    return ds
 
 
 def _read_camera(cpath: Path) -> tuple[Camera, dict]:
@@ -596,13 +613,13 @@ def _gt_columns(root: Path) -> dict[str, str]:
     return cols
 
 
-def _check_consistency(root: Path, scene: Scene, camera: Camera, camera_json: dict,
-                       leds_df: pd.DataFrame, frames: pd.DataFrame, imu: pd.DataFrame) -> None:
+def _check_consistency(ds: Dataset, leds_df: pd.DataFrame) -> None:
     """What the hashes cannot tell: that the files agree with each other and with the scene, so
     that a hand-made or hostile dataset is refused here, naming the file, not deep inside a solver."""
     from .camera import Camera as _Camera
     from .scene import MAX_PIXELS
 
+    root, scene, camera, frames, imu = ds.root, ds.scene, ds.camera, ds.frames, ds.imu
     cpath, fpath = root / "camera.json", root / "frames.csv"
     want = _Camera.from_spec(scene.camera, scene.render.scale)
     if (camera.width, camera.height) != (want.width, want.height) or camera.width * camera.height > MAX_PIXELS:
@@ -640,27 +657,37 @@ def _check_consistency(root: Path, scene: Scene, camera: Camera, camera_json: di
             or not lp["visible"].isin([0, 1]).all():
         raise DatasetError(f"{root / 'truth/led_pixels.csv'}: frame_id, led_id must be of frames.csv and "
                            "leds.csv, visible 0 or 1")
-    for i, rel in enumerate(frames["image"]):
-        path = safe_relpath(root, rel, str(fpath))
-        kind, w, h = image_header(path)
+    for rel in frames["image"]:
+        img = ds.image(rel)
+        kind, w, h = image_header(img)
         if (w, h) != (camera.width, camera.height):
-            raise DatasetError(f"{path}: {w}x{h} px, camera.json says {camera.width}x{camera.height}")
+            raise DatasetError(f"{img.path if isinstance(img, ImageFile) else img}: {w}x{h} px, "
+                               f"camera.json says {camera.width}x{camera.height}")
 
 
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
 _PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
 
 
-def image_header(path: Path) -> tuple[str, int, int]:
-    """(``'png'`` | ``'jpeg'``, width, height) from the file's header, without decoding it; refuses
-    a file that is not a PNG or JPEG, or whose end marker is missing (truncated)."""
+def _head_tail(img: "ImageFile | ShardMember") -> tuple[bytes, bytes]:
+    """An image's first 64 KiB and last 12 bytes (a shard member's within the shard)."""
+    start, size = (0, None) if isinstance(img, ImageFile) else (img.offset, img.size)
+    with open(img.path, "rb") as f:
+        if size is None:
+            size = f.seek(0, os.SEEK_END)
+        f.seek(start)
+        head = f.read(min(1 << 16, size))
+        f.seek(start + max(0, size - 12))
+        return head, f.read(min(12, size))
+
+
+def image_header(img: "Path | ImageFile | ShardMember") -> tuple[str, int, int]:
+    """(``'png'`` | ``'jpeg'``, width, height) from the image's header, without decoding it;
+    refuses a file that is not a PNG or JPEG, or whose end marker is missing (truncated)."""
+    img = img if isinstance(img, (ImageFile, ShardMember)) else ImageFile(str(img))
+    path = img.path if isinstance(img, ImageFile) else str(img)
     try:
-        with open(path, "rb") as f:
-            head = f.read(1 << 16)
-            f.seek(0, os.SEEK_END)
-            size = f.tell()
-            f.seek(max(0, size - 12))
-            tail = f.read(12)
+        head, tail = _head_tail(img)
     except OSError as exc:
         raise DatasetError(f"{path}: cannot read image ({exc.strerror or exc})") from None
     if head.startswith(_PNG_SIG):

@@ -10,6 +10,7 @@ import json
 import logging
 import multiprocessing as mp
 import os
+import posixpath
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
@@ -33,9 +34,10 @@ from .geometry import Pose, led_map, visible
 from .lifetime import die_with_parent
 from .occluders import occluded
 from .proc import apply_drjit_threads, cores, tune_malloc
-from .records import Detections, ImageFile, ImuPrior, Observation
+from .records import Detections, ImuPrior, Observation
 from .scene import Scene
 from .seeds import rng
+from .shards import frame_json, pack, shard_name, shard_of, split
 from .store import run_and_put
 from .sensor import Sensor, compose, encode, photometric_calibration
 
@@ -61,14 +63,19 @@ class FramePlan:
     image: str
 
 
-def plan(scene: Scene) -> list[FramePlan]:
-    """Every frame of the scene: each pose × each LED count, in a fixed order."""
+def plan(scene: Scene, shards: int | None = None) -> list[FramePlan]:
+    """Every frame of the scene: each pose × each LED count, in a fixed order.  With ``shards``,
+    each frame's image is a member of its pose's tar shard (:mod:`benchmark.shards`)."""
     order, counts = scene.leds.order, scene.leds.led_counts
+    poses = geometry.poses(scene)
     out = []
-    for p in geometry.poses(scene):
+    for i, p in enumerate(poses):
         for j, k in enumerate(counts):
             fid = p.pose_id * len(counts) + j
-            out.append(FramePlan(fid, p, k, tuple(order[:k]), image_name(fid, scene.camera.sensor.output)))
+            image = image_name(fid, scene.camera.sensor.output)
+            if shards:
+                image = f"{shard_name(shard_of(i, len(poses), shards))}/{posixpath.basename(image)}"
+            out.append(FramePlan(fid, p, k, tuple(order[:k]), image))
     return out
 
 
@@ -90,8 +97,7 @@ def truth_tables(scene: Scene, frames: Sequence[FramePlan]) -> dict[str, pd.Data
         vis, uv = vis_cache[p.pose_id]
         active = np.zeros(len(leds), bool)
         active[list(fr.active)] = True
-        f_rows.append({"frame_id": fr.frame_id, "pose_id": p.pose_id, "led_count": fr.led_count,
-                       "active_leds": " ".join(map(str, fr.active)), "image": fr.image})
+        f_rows.append(frame_row(fr))
         q = p.quaternion
         gt_rows.append({"frame_id": fr.frame_id, "x_m": p.C[0], "y_m": p.C[1], "z_m": p.C[2],
                         "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3],
@@ -99,11 +105,31 @@ def truth_tables(scene: Scene, frames: Sequence[FramePlan]) -> dict[str, pd.Data
         for i in fr.active:
             lp_rows.append({"frame_id": fr.frame_id, "led_id": int(leds.ids[i]), "u_px": uv[i, 0],
                             "v_px": uv[i, 1], "visible": int(vis[i])})
-        imu = geometry.simulate_imu(scene, p, fr.frame_id)
-        imu_rows.append({"frame_id": fr.frame_id, "gravity_x": imu.gravity_c[0], "gravity_y": imu.gravity_c[1],
-                         "gravity_z": imu.gravity_c[2], "yaw_rad": imu.yaw_rad})
+        imu_rows.append(imu_row(scene, fr))
     return {"frames.csv": pd.DataFrame(f_rows), "imu.csv": pd.DataFrame(imu_rows),
             "truth/ground_truth.csv": pd.DataFrame(gt_rows), "truth/led_pixels.csv": pd.DataFrame(lp_rows)}
+
+
+def frame_row(fr: FramePlan) -> dict:
+    """The frame's row of frames.csv."""
+    return {"frame_id": fr.frame_id, "pose_id": fr.pose.pose_id, "led_count": fr.led_count,
+            "active_leds": " ".join(map(str, fr.active)), "image": fr.image}
+
+
+def imu_row(scene: Scene, fr: FramePlan) -> dict:
+    """The frame's row of imu.csv: the phone's gravity and compass reading."""
+    imu = geometry.simulate_imu(scene, fr.pose, fr.frame_id)
+    return {"frame_id": fr.frame_id, "gravity_x": imu.gravity_c[0], "gravity_y": imu.gravity_c[1],
+            "gravity_z": imu.gravity_c[2], "yaw_rad": imu.yaw_rad}
+
+
+def frame_inputs(scene: Scene, fr: FramePlan) -> dict:
+    """A shard's ``frame_000123.json``: what a solver is given with the image (its rows of
+    frames.csv and imu.csv, the same numbers)."""
+    imu = imu_row(scene, fr)
+    return {"frame_id": fr.frame_id, "pose_id": fr.pose.pose_id, "led_count": fr.led_count,
+            "active_leds": [int(i) for i in fr.active],
+            "gravity_c": [float(imu[f"gravity_{a}"]) for a in "xyz"], "yaw_rad": float(imu["yaw_rad"])}
 
 
 def sparse_poses(scene: Scene, frames: Sequence[FramePlan], min_leds: int = 3) -> list[tuple[int, int]]:
@@ -201,15 +227,57 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
     return out
 
 
+def render_poses(scene: Scene, poses: Sequence[Sequence[FramePlan]], keep_layers: bool = False,
+                 shard: str | None = None) -> dict[str, bytes]:
+    """One task: each pose's files (:func:`render_pose_frames`, the frames of one pose each);
+    with ``shard``, their frames (and each frame's solver inputs) packed into that tar shard."""
+    files: dict[str, bytes] = {}
+    for frames in poses:
+        files.update(render_pose_frames(scene, frames[0].pose, frames, keep_layers))
+    if shard is None:
+        return files
+    members = []
+    for fr in sorted((fr for frames in poses for fr in frames), key=lambda fr: fr.frame_id):
+        name = split(fr.image)[1]
+        members += [(name, files.pop(fr.image)),
+                    (f"{name.rsplit('.', 1)[0]}.json", frame_json(frame_inputs(scene, fr)))]
+    return {shard: pack(members), **files}
+
+
+def _units(frames: Sequence[FramePlan], max_poses: int | None) -> dict[Any, list[list[FramePlan]]]:
+    """The tasks: ``{pose_id: [its frames]}``, or in the sharded layout ``{shard: [each of its
+    poses' frames]}``; with ``max_poses``, those of the first poses (whole shards)."""
+    by_pose: dict[int, list[FramePlan]] = {}
+    for fr in frames:
+        by_pose.setdefault(fr.pose.pose_id, []).append(fr)
+    kept = set(sorted(by_pose)[: max_poses] if max_poses else by_pose)
+    units: dict[Any, list[list[FramePlan]]] = {}
+    for pid in sorted(by_pose):
+        sh = split(by_pose[pid][0].image)
+        key = sh[0] if sh else pid
+        if key in units or pid in kept:
+            units.setdefault(key, []).append(by_pose[pid])
+    return units
+
+
+def _check_layout(writer: DatasetWriter, shards: int | None) -> None:
+    """A dataset keeps the layout it began with (its manifest's ``meta.shards``)."""
+    had = writer.manifest["meta"].get("shards")
+    if writer.manifest["files"] and had != shards:
+        was = f"--shards {had}" if had else "the plain layout (no --shards)"
+        raise UsageError(f"{writer.root}: was rendered in {was}; give the same, or another --out")
+
+
 def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_layers: bool = False,
                    progress: bool = True, executor: str = "local", workers: int | None = None,
                    scheduler: str | None = None, max_poses: int | None = None,
-                   writes: str = "auto") -> Path:
+                   writes: str = "auto", shards: int | None = None) -> Path:
     """Render ``scene`` into the dataset folder ``out``; a rerun does only what is missing.
-    ``writes``: who writes the frames into ``out`` (:func:`worker_writes`)."""
+    ``writes``: who writes the frames into ``out`` (:func:`worker_writes`); ``shards``: the
+    frames in that many tar shards (:mod:`benchmark.shards`) instead of ``images/``."""
     out = Path(out)
-    worker_writes(writes, executor, workers, scheduler)      # a bad value refused before any work
-    frames = plan(scene)
+    by_worker = worker_writes(writes, executor, workers, scheduler)   # a bad value refused first
+    frames = plan(scene, shards)
     sparse = sparse_poses(scene, frames)
     if sparse:
         poses_txt = ", ".join(f"pose {p} ({n} of {k} LEDs)" for p, k, n in sparse[:12])
@@ -218,53 +286,50 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
     if executor == "dask" and scheduler:
         check_scheduler(scheduler)        # before the writer makes the dataset folder
     writer = DatasetWriter(out, scene, resume=resume)
-    by_pose: dict[int, list[FramePlan]] = {}
-    for fr in frames:
-        by_pose.setdefault(fr.pose.pose_id, []).append(fr)
-    pose_ids = sorted(by_pose)[: max_poses] if max_poses else sorted(by_pose)
+    _check_layout(writer, shards)
+    units = _units(frames, max_poses)
 
-    def expected(pid: int) -> list[str]:
-        names = [fr.image for fr in by_pose[pid]]
+    def expected(key) -> list[str]:
+        names = [key] if shards else [fr.image for fr in units[key][0]]
         if keep_layers:
-            names.append(f"layers/pose_{pid:04d}/ambient.exr")
+            names += [f"layers/pose_{fs[0].pose.pose_id:04d}/ambient.exr" for fs in units[key]]
         return names
 
-    todo = [pid for pid in pose_ids if not all(writer.done(n) for n in expected(pid))]
-    if len(todo) < len(pose_ids):
-        log.info("resuming: %d of %d poses already rendered", len(pose_ids) - len(todo), len(pose_ids))
-    writer.commit("partial")
+    todo = [k for k in units if not all(writer.done(n) for n in expected(k))]
+    if len(todo) < len(units):
+        log.info("resuming: %d of %d tasks already rendered", len(units) - len(todo), len(units))
+    writer.commit("partial", **({"shards": shards} if shards else {}))
 
-    def write_pose(files: dict[str, bytes | dict]) -> None:
+    def write_files(files: dict[str, bytes | dict]) -> None:
         t = time.perf_counter()
         for rel, data in files.items():     # a worker that wrote its files sent their entries
             writer.record(rel, data) if isinstance(data, dict) else writer.write(rel, data)
         writer.commit("partial")
         render_times.add(write_s=time.perf_counter() - t)
 
-    # One writer thread, in order: a pose's files are hashed, written and fsynced while the next
-    # pose renders (~15 ms a 12.8 MP frame, most of it waiting on the disk).  A write error
-    # surfaces at the next pose, or at the end; leaving the block waits for the writes queued.
+    # One writer thread, in order: a task's files are hashed, written and fsynced while the next
+    # renders (~15 ms a 12.8 MP frame, most of it waiting on the disk).  A write error surfaces at
+    # the next task, or at the end; leaving the block waits for the writes queued.
     with ThreadPoolExecutor(1, thread_name_prefix="occbench-write") as wpool:
         queued: list = []
 
-        def finished(pid: int, files: dict[str, bytes]) -> None:
+        def finished(key, files: dict[str, bytes | dict]) -> None:
             while queued and queued[0].done():
                 queued.pop(0).result()          # (raises a failed write's error)
-            queued.append(wpool.submit(write_pose, files))
+            queued.append(wpool.submit(write_files, files))
 
-        fn, head = render_pose_frames, ()
-        if worker_writes(writes, executor, workers, scheduler):
-            fn, head = run_and_put, (str(out.resolve()), render_pose_frames)
-        tasks = [(pid, (*head, scene, by_pose[pid][0].pose, by_pose[pid], keep_layers)) for pid in todo]
-        run_tasks(fn, tasks, finished, executor=executor, workers=workers,
-                  scheduler=scheduler, progress=progress, unit="pose",
-                  frames_per_task=len(scene.leds.led_counts), desc=f"render {scene.name}")
+        fn, head = (run_and_put, (str(out.resolve()), render_poses)) if by_worker else (render_poses, ())
+        tasks = [(k, (*head, scene, units[k], keep_layers, k if shards else None)) for k in todo]
+        n_frames = sum(len(fs) for k in todo for fs in units[k])
+        run_tasks(fn, tasks, finished, executor=executor, workers=workers, scheduler=scheduler,
+                  progress=progress, unit="task", frames_per_task=n_frames // max(1, len(todo)),
+                  desc=f"render {scene.name}")
         for f in queued:
             f.result()
 
-    all_frames = [fr for pid in pose_ids for fr in by_pose[pid]]
+    all_frames = sorted((fr for u in units.values() for fs in u for fr in fs), key=lambda fr: fr.frame_id)
     write_tables(writer, scene, all_frames)
-    writer.commit("complete", poses=len(pose_ids))   # `occbench render DATASET` repairs as many
+    writer.commit("complete", poses=sum(len(u) for u in units.values()))   # what a repair renders
     return out
 
 
@@ -356,7 +421,7 @@ def detect_frames(ds: Dataset, mode: str = "oracle", progress: bool = True) -> p
         if led_pixels is not None:
             lp = led_pixels[(led_pixels.frame_id == fr.frame_id) & (led_pixels.visible == 1)]
             expected = {int(r.led_id): (float(r.u_px), float(r.v_px)) for r in lp.itertuples()}
-        tasks.append((str(ds.image_path(fr.image)), ds.camera, ds.leds,
+        tasks.append((ds.image(fr.image), ds.camera, ds.leds,
                       dict(black_level=black, saturation_dn=sat, mode=mode, expected=expected,
                            row_time_s=ds.camera.row_time_s, modulation=ds.scene.leds.modulation)))
     # PNG decoding (~0.1 s for a 12.8 MP 16-bit frame) and detection run in worker processes
@@ -401,7 +466,7 @@ def frame_observations(ds: Dataset, dets: pd.DataFrame) -> list[Observation]:
                            g.area_px.to_numpy(float), g.flux.to_numpy(float), g.saturated.to_numpy(bool),
                            g.confidence.to_numpy(float))
         prior = imu_prior(imu.loc[fid], ds.scene) if fid in imu.index else None
-        obs.append(Observation(str(fid), d, ds.camera, ds.leds, prior, ImageFile(str(ds.image_path(image))),
+        obs.append(Observation(str(fid), d, ds.camera, ds.leds, prior, ds.image(image),
                                photometric))
     return obs
 

@@ -85,6 +85,30 @@ class ImageFile:
         return decode(self.path)
 
 
+@dataclass(frozen=True)
+class ShardMember:
+    """``Observation.load_image`` for a frame stored in a tar shard (``--shards``): the member's
+    bytes at ``offset`` in the shard file, read and decoded at each call."""
+
+    path: str
+    member: str
+    offset: int
+    size: int
+
+    def __str__(self) -> str:
+        return f"{self.path}/{self.member}"
+
+    def read(self) -> bytes:
+        with open(self.path, "rb") as f:
+            f.seek(self.offset)
+            return f.read(self.size)
+
+    def __call__(self) -> np.ndarray:
+        from .sensor import decode
+
+        return decode(self.read(), str(self))
+
+
 @dataclass(frozen=True, eq=False)
 class Estimate:
     position_m: np.ndarray                    # (3,)

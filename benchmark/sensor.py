@@ -566,10 +566,9 @@ def png_bytes(img: np.ndarray) -> bytes:
                      *chunk(b"IEND", b"")])
 
 
-def decode(data: bytes | bytearray | str | Path) -> np.ndarray:
+def decode(data: bytes | bytearray | str | Path, name: str = "<bytes>") -> np.ndarray:
     """An image file (path or bytes) → (H, W) or (H, W, 3) RGB array, its own dtype; a file that
-    cannot be read or decoded is a DetectError naming it."""
-    name = "<bytes>"
+    cannot be read or decoded is a DetectError naming it (bytes: as ``name``)."""
     if isinstance(data, (str, Path)):
         name = str(data)
         try:

@@ -22,21 +22,27 @@ def test_local_pool_and_dask_give_identical_datasets_whoever_writes(tmp_path, mo
     runs = {"local": [], "local-workers": ["--writes", "workers"],
             "pool2": ["--workers", "2"], "pool2-client": ["--workers", "2", "--writes", "client"],
             "dask2": ["--executor", "dask", "--workers", "2"],
-            "dask2-client": ["--executor", "dask", "--workers", "2", "--writes", "client"]}
+            "dask2-client": ["--executor", "dask", "--workers", "2", "--writes", "client"],
+            "local-shards": ["--shards", "3"], "dask2-shards": ["--executor", "dask", "--workers", "2", "--shards", "3"]}
     manifests, contents = {}, {}
     for name, extra in runs.items():
         out = tmp_path / name
         client_wrote.clear()
         assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(out), *TINY, *extra]) == 0
         assert len(client_wrote) == (8 if name in ("local", "pool2-client", "dask2-client") else 0), name
+        assert not any(r.startswith("shards/") for r in client_wrote) or name == "local-shards"
         manifests[name] = (out / "manifest.json").read_bytes()
         contents[name] = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     for name in runs:
-        assert manifests[name] == manifests["local"], name
-        assert contents[name] == contents["local"], name
+        ref = "local-shards" if "shards" in name else "local"
+        assert manifests[name] == manifests[ref], name
+        assert contents[name] == contents[ref], name
     files = json.loads(manifests["local"])["files"]
     assert sum(k.startswith("images/") for k in files) == 8
     assert set(contents["local"]) == {*files, "manifest.json"}     # nothing the manifest omits
+    sharded = json.loads(manifests["local-shards"])["files"]
+    assert sum(k.startswith("shards/") for k in sharded) == 3 and set(contents["local-shards"]) == {
+        *sharded, "manifest.json"}
 
 
 def test_auto_writes_are_the_workers_only_where_they_share_this_file_system():

@@ -17,6 +17,7 @@ What decoded ids need and what is only noted is decided in :func:`benchmark.dete
 """
 from __future__ import annotations
 
+import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ import numpy as np
 from ..camera import Camera, scaled_intrinsics
 from ..errors import DetectError
 from ..geometry import LedMap
+from ..records import ImageFile, ShardMember
 from .ids import check_decode_inputs
 
 MAX_IMAGE_PIXELS = 250_000_000     # above any phone sensor's (200 MP) and any rendered frame's
@@ -63,14 +65,20 @@ def read_image(path) -> np.ndarray:
     """An image file's pixels (:func:`benchmark.sensor.decode`), its declared size checked first."""
     from ..sensor import decode
 
-    p = Path(path)
-    size = image_size(p)
+    if isinstance(path, ImageFile):
+        path = path.path
+    if isinstance(path, ShardMember):      # a frame of a sharded dataset: its bytes in the tar
+        p, data = str(path), path.read()
+        size = declared_size(io.BytesIO(data), p)
+    else:
+        p = data = Path(path)
+        size = image_size(p)
     if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
         w, h = size
         raise DetectError(f"{p}: declares {w} x {h} px ({w * h / 1e6:,.0f} MP), more than the "
                           f"{MAX_IMAGE_PIXELS / 1e6:.0f} MP occbench decodes: not a photo it can use")
     try:
-        return decode(p)
+        return decode(data, str(p))
     except ValueError as exc:        # decode names the file
         raise DetectError(str(exc).splitlines()[0]) from None
     except cv2.error as exc:
@@ -84,21 +92,26 @@ def image_size(p: Path) -> tuple[int, int] | None:
     end (phones append motion photos)."""
     try:
         with open(p, "rb") as f:
-            head = f.read(24)
-            if head.startswith(_PNG_SIG):
-                if len(head) < 24 or head[12:16] != b"IHDR":
-                    raise DetectError(f"{p}: a PNG without its header (truncated?)")
-                return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
-            if head.startswith(b"\xff\xd8"):
-                f.seek(2)
-                return _jpeg_frame_size(f)
-            return None
+            return declared_size(f, p)
     except FileNotFoundError:
         raise DetectError(f"{p}: no such file") from None
     except IsADirectoryError:
         raise DetectError(f"{p}: a folder, not an image") from None
     except OSError as exc:
         raise DetectError(f"{p}: cannot read image: {exc.strerror or exc}") from None
+
+
+def declared_size(f, name) -> tuple[int, int] | None:
+    """:func:`image_size` of an open image file ``f`` (named ``name`` in an error)."""
+    head = f.read(24)
+    if head.startswith(_PNG_SIG):
+        if len(head) < 24 or head[12:16] != b"IHDR":
+            raise DetectError(f"{name}: a PNG without its header (truncated?)")
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if head.startswith(b"\xff\xd8"):
+        f.seek(2)
+        return _jpeg_frame_size(f)
+    return None
 
 
 def _jpeg_frame_size(f) -> tuple[int, int] | None:
