@@ -17,11 +17,6 @@ from typing import Mapping
 from .errors import DatasetError, UsageError
 
 
-def is_url(target: str | os.PathLike) -> bool:
-    """Whether ``target`` names a store by URL (``s3://…``) rather than a path on this machine."""
-    return "://" in str(target) and not str(target).startswith("file://")
-
-
 class Store:
     """A dataset's folder in a filesystem; files named by their dataset-relative path."""
 

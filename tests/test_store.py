@@ -7,7 +7,7 @@ import pytest
 
 from benchmark.dataset import DatasetWriter
 from benchmark.scene import load_scene
-from benchmark.store import Store, is_url, put_files, run_and_put
+from benchmark.store import Store, put_files, run_and_put
 
 FILES = {"images/frame_000000.png": b"\x89PNG one", "images/frame_000001.png": b"\x89PNG two" * 1000}
 
@@ -69,8 +69,3 @@ def test_a_recorded_entry_is_journalled_and_checked_like_a_written_one(tmp_path)
     with pytest.raises(Exception, match="outside the dataset"):
         w.record("../escape.png", entries["images/frame_000000.png"])
     w.close()
-
-
-def test_urls_and_paths():
-    assert is_url("s3://bucket/ds") and is_url("memory://x")
-    assert not is_url("/data/ds") and not is_url("file:///data/ds") and not is_url("data/ds")
