@@ -166,6 +166,7 @@ LOCK = ".occbench.lock"          # held (flock) by the one process writing the d
 JOURNAL = ".occbench.journal"    # one JSON line per finished file since the manifest was written
 TMP_RE = re.compile(r"^\..+\.[A-Za-z0-9_]+\.tmp$")   # atomic_write's temporaries: .NAME.XXXX.tmp
 MANIFEST_INTERVAL_S = 10.0       # a partial manifest is rewritten at most this often (journal between)
+MANIFEST_SHARE = 0.05            # ... and takes at most this share of the writer's time
 _held_locks: dict[str, int] = {}  # realpath -> fd: this process's dataset locks
 
 
@@ -230,6 +231,7 @@ class DatasetWriter:
             "status": "partial", "files": {}, "meta": {},
         }
         self._last_manifest: float | None = None
+        self._manifest_cost_s = 0.0       # what the last manifest write took
         self._journal_fd: int | None = None
         if self.root.exists() and not self.root.is_dir():
             raise DatasetError(f"{self.root}: exists and is not a folder; choose another --out")
@@ -330,17 +332,18 @@ class DatasetWriter:
 
     def commit(self, status: str = "partial", **meta: Any) -> None:
         """Record progress.  A ``partial`` commit rewrites the manifest at most every
-        :data:`MANIFEST_INTERVAL_S` (the journal has every file meanwhile), so that a dataset of
-        10^6 files does not rewrite a 100 MB manifest per task; any other status writes it now."""
+        :data:`MANIFEST_INTERVAL_S`, and no more than :data:`MANIFEST_SHARE` of the time (the
+        journal has every file meanwhile), so that a dataset of 10^6 files does not rewrite a 100 MB
+        manifest (5 CPU s) per task, nor every 10 s; any other status writes it now."""
         self.manifest["status"] = status
         self.manifest["meta"].update(meta)
         now = time.monotonic()
-        if (status == "partial" and self._last_manifest is not None
-                and now - self._last_manifest < MANIFEST_INTERVAL_S):
+        wait = max(MANIFEST_INTERVAL_S, self._manifest_cost_s / MANIFEST_SHARE)
+        if status == "partial" and self._last_manifest is not None and now - self._last_manifest < wait:
             return
         self.manifest["files"] = dict(sorted(self.manifest["files"].items()))
         atomic_write(self.root / MANIFEST, json.dumps(self.manifest, indent=1, sort_keys=True) + "\n")
-        self._last_manifest = now
+        self._last_manifest, self._manifest_cost_s = now, time.monotonic() - now
         if self._journal_fd is not None:      # all in the manifest now (a kill before this: replayed twice, harmless)
             os.ftruncate(self._journal_fd, 0)
         if status == "complete":

@@ -1,7 +1,9 @@
 """Where tasks run: in this process, a local process pool, or a Dask cluster.
 
-A task is ``(key, args)``; ``fn(*args)`` returns the files it produced, and ``on_done(key, files)``
-is called in this process as each finishes, so writes (and the manifest) stay in one place.  A
+A task is ``(key, args)``; ``fn(*args)`` returns the files it produced (or, where the workers write
+them into the dataset, their entries: :func:`benchmark.store.run_and_put`), and
+``on_done(key, files)`` is called in this process as each finishes, so the record of what is
+finished (the journal and the manifest) stays in one place.  A
 task's randomness comes from its key through the scene seed, never from the worker that ran it, so
 the bytes do not depend on the executor, the worker count or the order of completion.
 """

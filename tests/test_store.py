@@ -69,3 +69,28 @@ def test_a_recorded_entry_is_journalled_and_checked_like_a_written_one(tmp_path)
     with pytest.raises(Exception, match="outside the dataset"):
         w.record("../escape.png", entries["images/frame_000000.png"])
     w.close()
+
+
+def test_a_big_manifest_is_rewritten_less_often_than_every_interval(tmp_path, monkeypatch):
+    """The journal has every file: the manifest's rewrite takes at most MANIFEST_SHARE of the time."""
+    from benchmark import dataset
+
+    clock = [1000.0]
+    monkeypatch.setattr(dataset.time, "monotonic", lambda: clock[0])
+    w = DatasetWriter(tmp_path / "ds", load_scene("scenes/ci-small.yaml"))
+    writes = []
+    real = dataset.atomic_write
+
+    def slow_write(path, data):            # a manifest that takes 2 s to write
+        writes.append(clock[0])
+        clock[0] += 2.0
+        real(path, data)
+
+    monkeypatch.setattr(dataset, "atomic_write", slow_write)
+    for _ in range(100):                   # a commit every second for 100 s
+        w.commit("partial")
+        clock[0] += 1.0
+    gaps = [b - a for a, b in zip(writes, writes[1:])]
+    assert gaps and min(gaps) >= 2.0 / dataset.MANIFEST_SHARE     # 40 s, not 10 s
+    w.commit("complete")                   # the end is written at once
+    assert len(writes) == len(gaps) + 2
