@@ -22,7 +22,8 @@ class Box:
     center: np.ndarray       # (3,)
     half: np.ndarray         # (3,) half extents along the box's own axes
     yaw: float               # rotation about z, radians
-    reflectance: float
+    reflectance: float | tuple   # grey, or RGB
+    finish: tuple = (None, None)  # (roughness, specular): the item's Gloss (None: matt)
 
 
 @dataclass(frozen=True)
@@ -31,14 +32,16 @@ class Cylinder:              # vertical, closed
     z0: float
     z1: float
     radius: float
-    reflectance: float
+    reflectance: float | tuple
+    finish: tuple = (None, None)
 
 
 @dataclass(frozen=True)
 class Sphere:
     center: np.ndarray
     radius: float
-    reflectance: float
+    reflectance: float | tuple
+    finish: tuple = (None, None)
 
 
 def _rot(yaw: float) -> np.ndarray:
@@ -53,23 +56,24 @@ def primitives(furniture) -> list:
     for f in furniture:
         (x, y), yaw = f.center_m, math.radians(getattr(f, "yaw_deg", 0.0))
         rho = f.reflectance
+        fin = (getattr(f, "roughness", None), getattr(f, "specular", None))
         if f.type == "table":
             (w, d), h, t, leg = f.size_m, f.height_m, 0.03, 0.05
-            out.append(Box(np.array([x, y, h - t / 2]), np.array([w / 2, d / 2, t / 2]), yaw, rho))
+            out.append(Box(np.array([x, y, h - t / 2]), np.array([w / 2, d / 2, t / 2]), yaw, rho, fin))
             R = _rot(yaw)
             for sx in (-1, 1):
                 for sy in (-1, 1):
                     off = R @ np.array([sx * (w / 2 - leg), sy * (d / 2 - leg), 0.0])
                     out.append(Box(np.array([x + off[0], y + off[1], (h - t) / 2]),
-                                   np.array([leg / 2, leg / 2, (h - t) / 2]), yaw, rho))
+                                   np.array([leg / 2, leg / 2, (h - t) / 2]), yaw, rho, fin))
         elif f.type == "shelf":
             (w, d), h = f.size_m, f.height_m
-            out.append(Box(np.array([x, y, h / 2]), np.array([w / 2, d / 2, h / 2]), yaw, rho))
+            out.append(Box(np.array([x, y, h / 2]), np.array([w / 2, d / 2, h / 2]), yaw, rho, fin))
         elif f.type == "person":
             h, r = f.height_m, f.radius_m
             head = 0.065 * h                      # a head about 23 cm tall on a 1.75 m person
-            out.append(Cylinder(np.array([x, y]), 0.0, h - 2 * head, r, rho))
-            out.append(Sphere(np.array([x, y, h - head]), head, rho))
+            out.append(Cylinder(np.array([x, y]), 0.0, h - 2 * head, r, rho, fin))
+            out.append(Sphere(np.array([x, y, h - head]), head, rho, fin))
         else:                                     # pragma: no cover - the schema allows no other
             raise ValueError(f"unknown furniture type {f.type!r}")
     return out
@@ -173,12 +177,15 @@ def occluded(scene, pose, leds) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------- Mitsuba
 def mitsuba_shapes(scene, mi) -> dict:
-    """Mitsuba shape dicts of the scene's furniture (grey diffuse: the room stays spectrally flat)."""
+    """Mitsuba shape dicts of the scene's furniture (matt or glossy, grey or RGB:
+    :func:`benchmark.textures.bsdf`)."""
+    from .textures import bsdf as surface_bsdf
     T = mi.ScalarTransform4f
     out = {}
     for k, p in enumerate(primitives(scene.room.furniture)):
-        bsdf = {"type": "diffuse", "reflectance": {"type": "uniform", "value": float(p.reflectance)}}
         key = f"furniture_{k:03d}"
+        bsdf = surface_bsdf(mi, scene.seed, key, p.reflectance, roughness=p.finish[0],
+                            specular=p.finish[1])
         if isinstance(p, Box):
             M = np.eye(4)
             M[:3, :3] = _rot(p.yaw) * p.half[None, :]

@@ -3,8 +3,9 @@
 Generated with numpy from the scene seed (``rng(seed, 'texture', surface)``): no image files, no
 downloads, the same seed the same bytes.  Each is a reflectance map whose mean is the surface's
 ``reflectance`` and whose values stay in [0, 1] (a surface reflects at most what it receives).
-Grey, one channel: the renderer packs three LEDs into the channels of one RGB render, which holds
-only while the room is spectrally flat.
+Grey, one channel, for a grey surface (the renderer packs three LEDs into the channels of one RGB
+render, which holds only while the room is spectrally flat); an RGB reflectance gives three
+channels of one pattern (and the renderer one emitter per render, :mod:`benchmark.render`).
 """
 from __future__ import annotations
 
@@ -65,20 +66,57 @@ def pattern(kind: str, size_m: tuple[float, float], scale_m: float | None, g: np
     return (p / max(1e-6, float(np.abs(p).max()))).astype(np.float32)
 
 
-def reflectance_map(seed: int, surface: str, reflectance: float, texture, size_m) -> np.ndarray:
-    """(h, w, 1) float32 reflectance in [0, 1] with mean ``reflectance`` (up to clipping)."""
+def reflectance_map(seed: int, surface: str, reflectance, texture, size_m) -> np.ndarray:
+    """(h, w, 1) float32 reflectance in [0, 1] with mean ``reflectance`` (up to clipping); an RGB
+    ``reflectance`` gives (h, w, 3): the same pattern, each channel's amplitude its own."""
     g = rng(seed, "texture", surface)
     p = pattern(texture.type, size_m, texture.scale_m, g)
-    amp = texture.contrast * min(reflectance, 1 - reflectance, 0.5) * 2
-    return np.clip(reflectance + amp * p, 0.0, 1.0)[..., None].astype(np.float32)
+    if isinstance(reflectance, tuple):
+        return np.stack([_modulate(r, texture.contrast, p) for r in reflectance], axis=-1)
+    return _modulate(reflectance, texture.contrast, p)[..., None]
+
+
+def _modulate(reflectance: float, contrast: float, p: np.ndarray) -> np.ndarray:
+    amp = contrast * min(reflectance, 1 - reflectance, 0.5) * 2
+    return np.clip(reflectance + amp * p, 0.0, 1.0).astype(np.float32)
+
+
+def reflectance_texture(mi, seed: int, surface: str, reflectance, texture=None, size_m=None) -> dict:
+    """A Mitsuba reflectance texture: uniform grey, an RGB value, or a procedural bitmap."""
+    if texture is not None:
+        arr = reflectance_map(seed, surface, reflectance, texture, size_m)
+        return {"type": "bitmap", "bitmap": mi.Bitmap(arr), "raw": True,
+                "filter_type": "bilinear", "wrap_mode": "clamp"}
+    if isinstance(reflectance, tuple):
+        return {"type": "rgb", "value": [float(v) for v in reflectance]}
+    return {"type": "uniform", "value": float(reflectance)}
+
+
+COAT_IOR = 1.49          # the clear coat of a glossy surface (acrylic, varnish, gloss paint)
+
+
+def bsdf(mi, seed: int, surface: str, reflectance, texture=None, size_m=None, *,
+         roughness: float | None = None, specular: float | None = None) -> dict:
+    """The Mitsuba BSDF of a surface: Lambertian ``diffuse`` when matt (``roughness`` None), else
+    ``roughplastic`` (a diffuse base under a clear coat, GGX ``alpha = roughness``; ``plastic``,
+    its smooth limit, at roughness 0) whose coat's reflection is scaled by ``specular`` (default
+    1)."""
+    refl = reflectance_texture(mi, seed, surface, reflectance, texture, size_m)
+    if roughness is None:
+        return {"type": "diffuse", "reflectance": refl}
+    out = {"type": "roughplastic", "distribution": "ggx", "alpha": float(roughness),
+           "int_ior": COAT_IOR, "nonlinear": False, "diffuse_reflectance": refl,
+           "specular_reflectance": {"type": "uniform",
+                                    "value": 1.0 if specular is None else float(specular)}}
+    if roughness == 0:       # a perfectly smooth coat: its reflection a delta lobe (``plastic``)
+        del out["distribution"], out["alpha"]
+        out["type"] = "plastic"
+    return out
 
 
 def diffuse(mi, seed: int, surface: str, material, size_m) -> dict:
-    """The Mitsuba diffuse BSDF of a room surface: uniform, or a textured (bitmap) reflectance."""
-    rho = float(material.reflectance)
-    tex = getattr(material, "texture", None)
-    if tex is None:
-        return {"type": "diffuse", "reflectance": {"type": "uniform", "value": rho}}
-    arr = reflectance_map(seed, surface, rho, tex, size_m)
-    return {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": mi.Bitmap(arr), "raw": True,
-                                               "filter_type": "bilinear", "wrap_mode": "clamp"}}
+    """The Mitsuba BSDF of a room surface (``room.materials.*``): its reflectance (uniform, RGB or
+    a procedural texture) and its finish (matt or glossy, :func:`bsdf`)."""
+    return bsdf(mi, seed, surface, material.reflectance, getattr(material, "texture", None), size_m,
+                roughness=getattr(material, "roughness", None),
+                specular=getattr(material, "specular", None))

@@ -7,6 +7,11 @@ How the layers are rendered (each point measured or tested, see tests/test_rende
 
 - the room is grey and the LEDs white, so one RGB render carries three emitters at once, one per
   channel: 9 LEDs cost 3 renders per pose (10 emitters with an ambient fixture or window, 4);
+  a coloured room (an RGB reflectance anywhere) renders one white emitter per render and keeps
+  the luminance of its three channels (:func:`.builder.channel`): three times the renders;
+- a glossy surface (``roughness``) reflects each fixture; the reflection is in the bounce part
+  of that fixture's own layer (the path starts on the surface, not on the emitter), so it is
+  modulated with the fixture in every line (tests/test_rooms.py);
 - every render uses the same Mitsuba scene (built once per process for a scene and camera); the
   emitters a render carries and the camera pose are set through :func:`mitsuba.traverse`, so the
   compiled kernels are reused; emitters not carried have sampling weight 0;
@@ -16,8 +21,9 @@ How the layers are rendered (each point measured or tested, see tests/test_rende
   its emitter's *direct* image (what camera rays see emitted), rendered at ``led_spp`` in small
   film windows around the disk, plus everything else (*bounce*, see :mod:`.integrators`),
   rendered over the whole frame at ``spp`` and, on frames of more than 4 x
-  :data:`BOUNCE_MIN_PIXELS`, at a resolution reduced by a power of two (bounce light is smooth)
-  and bilinearly upsampled.  Direct + bounce is exactly what the path tracer estimates (the
+  :data:`BOUNCE_MIN_PIXELS`, at a resolution reduced by a power of two (bounce light is smooth;
+  not in a room with a glossy surface: its reflections of the fixtures are sharp) and
+  bilinearly upsampled.  Direct + bounce is exactly what the path tracer estimates (the
   bounce integrator subtracts the first-hit emission sample by sample), so the split is
   unbiased; the one approximation is the binned bounce (a blur of smooth light over f x f
   pixels).  ``method='full'`` renders each layer as plain path-traced frames at ``spp``.
@@ -223,10 +229,19 @@ class PoseLayers:
 
 def channel_groups(scene: Scene) -> list[list[str]]:
     """The emitter keys of each RGB render, three per render: the LEDs in id order, then the
-    ambient fixture (if any)."""
-    from .builder import emitters
+    ambient fixture (if any).  In a coloured room (a surface's RGB reflectance), one per render:
+    each emitter lights all three channels and its layer is their luminance
+    (:func:`.builder.channel`)."""
+    from .builder import emitters, spectrally_flat
     keys = [e.key for e in emitters(scene)]
-    return [keys[i:i + 3] for i in range(0, len(keys), 3)]
+    k = 3 if spectrally_flat(scene) else 1
+    return [keys[i:i + k] for i in range(0, len(keys), k)]
+
+
+def _channels(scene: Scene, keys: list[str]) -> list[int]:
+    """The RGB channel of each emitter of a render (:data:`.builder.WHITE` in a coloured room)."""
+    from .builder import WHITE, spectrally_flat
+    return list(range(len(keys))) if spectrally_flat(scene) else [WHITE] * len(keys)
 
 
 # --------------------------------------------------------------------------------- the renderer
@@ -247,7 +262,9 @@ class _Renderer:
         self.sensors: dict[Any, tuple[Any, Any]] = {}     # extra sensors: key -> (sensor, params)
         self.integrators: dict[Any, Any] = {}
         self.emission: tuple | None = None
-        self.bounce_f = windows.bounce_factor(camera.width, camera.height, BOUNCE_MIN_PIXELS)
+        # a glossy surface holds sharp images of the fixtures, not smooth light: never binned
+        self.bounce_f = (1 if builder.glossy(scene) else
+                         windows.bounce_factor(camera.width, camera.height, BOUNCE_MIN_PIXELS))
         self.readout = Readout.of(scene, camera)
         self.lock = threading.RLock()
 
@@ -396,14 +413,15 @@ def render_pose(scene: Scene, camera: Camera, pose: Pose, *, spp: int | None = N
     with r.lock:
         r.set_pose(pose)
         for g, keys in enumerate(channel_groups(scene)):
-            r.set_emission({k: c for c, k in enumerate(keys)})
+            cs = _channels(scene, keys)
+            r.set_emission(dict(zip(keys, cs)))
             seed = seed_int(scene.seed, "render", pose.pose_id, g)
             if method == "full":
                 img = r.render(spp=spp, seed=seed,
                                sensor=r.sensor(None, True) if pose.moving else None)
-                chans = [np.ascontiguousarray(img[..., c]) for c in range(len(keys))]
+                chans = [r.builder.channel(img, c) for c in cs]
             else:
-                chans = _render_split(r, keys, spp, led_spp, seed)
+                chans = _render_split(r, keys, cs, spp, led_spp, seed)
             layers.update(zip(keys, chans))
             _advance(progress)
     from .builder import AMBIENT_KEY
@@ -418,15 +436,15 @@ def render_pose(scene: Scene, camera: Camera, pose: Pose, *, spp: int | None = N
                       has_ambient=has_ambient)
 
 
-def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
+def _render_split(r: _Renderer, keys: list[str], cs: list[int], spp: int, led_spp: int,
                   seed: int) -> list[SparseLayer]:
     """Bounce over the frame (binned where large) + direct images in windows: one sparse
-    (H, W) layer per emitter of ``keys``."""
+    (H, W) layer per emitter of ``keys``, each read from its channel of ``cs``."""
     cam, f, mv = r.camera, r.bounce_f, r.pose.moving
+    ch = r.builder.channel
     bounce = r.render(spp=spp, seed=seed, sensor=r.sensor("bounce", mv),
                       integrator=r.integrator("bounce"))
-    out = [SparseLayer(np.ascontiguousarray(bounce[..., c]), f, (cam.height, cam.width), [])
-           for c in range(len(keys))]
+    out = [SparseLayer(ch(bounce, c), f, (cam.height, cam.width), []) for c in cs]
     from .builder import emitters
     em = {e.key: e for e in emitters(r.scene)}
     boxes, whole = [], []
@@ -450,7 +468,7 @@ def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
         img = r.render(spp=led_spp, seed=direct_seed, sensor=sensor,
                        integrator=r.integrator("path", max_depth=1))
         for j, (c, (x0, y0, _, _)) in enumerate(boxes):
-            tile = img[j * wh:(j + 1) * wh, :, c]
+            tile = ch(img[j * wh:(j + 1) * wh], cs[c])
             h, w = min(wh, cam.height - y0), min(ww, cam.width - x0)
             out[c].tiles.append((x0, y0, np.ascontiguousarray(tile[:h, :w])))
     if whole:   # a disk the windows cannot bound: its direct image over the whole frame
@@ -458,7 +476,7 @@ def _render_split(r: _Renderer, keys: list[str], spp: int, led_spp: int,
                        sensor=r.sensor(None, True) if mv else None,
                        integrator=r.integrator("path", max_depth=1))
         for c in whole:
-            out[c].tiles.append((0, 0, np.ascontiguousarray(img[..., c])))
+            out[c].tiles.append((0, 0, ch(img, cs[c])))
     return out
 
 
@@ -486,10 +504,11 @@ def render_naive(scene: Scene, camera: Camera, pose: Pose, *, leds=None, ambient
                 camera, pose, film_dict(camera.width, camera.height, crop), sampler_dict(1),
                 readout=r.readout if pose.moving else None))
         r.set_pose(pose)
-        r.set_emission({k: 0 for k in keys})
+        c = _channels(scene, keys[:1])[0]
+        r.set_emission({k: c for k in keys})
         img = r.render(spp=spp, seed=seed_int(scene.seed, "render", pose.pose_id, seed_key),
                        sensor=sensor)
-    return np.ascontiguousarray(img[..., 0])
+    return r.builder.channel(img, c)
 
 
 # --------------------------------------------------------------------------------- EXR files

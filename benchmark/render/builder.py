@@ -1,7 +1,7 @@
 """The Mitsuba scene of a :class:`benchmark.scene.Scene`.
 
-The room is a closed box of six inward-facing rectangles (floor, four walls, ceiling), grey
-diffuse with the reflectances of ``room.materials``.  Each LED is a downward-facing disk at
+The room is a closed box of six inward-facing rectangles (floor, four walls, ceiling) with the
+materials of ``room.materials`` (matt or glossy, grey or RGB: :func:`benchmark.textures.bsdf`).  Each LED is a downward-facing disk at
 ``leds.height_m`` with the ceiling's diffuse BSDF and an area emitter; the optional ambient
 fixture (``room.ambient.type == 'fixture'``) is another such disk; an ambient window
 (``'window'``) is an emitting rectangle :data:`WINDOW_GAP_M` in front of its wall, facing into the
@@ -120,35 +120,34 @@ def _frame(center, normal, u, su, sv) -> list[list[float]]:
     return M.tolist()
 
 
-def _diffuse(rho: float) -> dict:
+def _diffuse(rho) -> dict:
+    """Matt, of a grey or RGB reflectance (a dark LED's face, a window's frame)."""
+    if isinstance(rho, tuple):
+        return {"type": "diffuse", "reflectance": {"type": "rgb", "value": [float(v) for v in rho]}}
     return {"type": "diffuse", "reflectance": {"type": "uniform", "value": float(rho)}}
 
 
 def room_shapes(scene: Scene) -> dict:
+    from ..textures import diffuse
     mi = _mi(scene)
     W, D, _ = scene.room.size_m
     Hc = ceiling_height(scene)
     m = scene.room.materials
     T = mi.ScalarTransform4f
-    rect = lambda c, n, u, su, sv, rho: {  # noqa: E731
-        "type": "rectangle", "to_world": T(_frame(c, n, u, su, sv)), "bsdf": _diffuse(rho)}
     ex, ey, ez = np.eye(3)
-    shapes = {
-        "floor": rect([W / 2, D / 2, 0.0], ez, ex, W / 2, D / 2, m.floor.reflectance),
-        "ceiling": rect([W / 2, D / 2, Hc], -ez, ex, W / 2, D / 2, m.ceiling.reflectance),
-        "wall_x0": rect([0.0, D / 2, Hc / 2], ex, ey, D / 2, Hc / 2, m.walls.reflectance),
-        "wall_x1": rect([W, D / 2, Hc / 2], -ex, ey, D / 2, Hc / 2, m.walls.reflectance),
-        "wall_y0": rect([W / 2, 0.0, Hc / 2], ey, ex, W / 2, Hc / 2, m.walls.reflectance),
-        "wall_y1": rect([W / 2, D, Hc / 2], -ey, ex, W / 2, Hc / 2, m.walls.reflectance),
+    # name: (centre, normal, first axis, half sizes, material); a texture spans the rectangle's
+    # (u, v) = its extent
+    parts = {
+        "floor": ([W / 2, D / 2, 0.0], ez, ex, (W / 2, D / 2), m.floor),
+        "ceiling": ([W / 2, D / 2, Hc], -ez, ex, (W / 2, D / 2), m.ceiling),
+        "wall_x0": ([0.0, D / 2, Hc / 2], ex, ey, (D / 2, Hc / 2), m.walls),
+        "wall_x1": ([W, D / 2, Hc / 2], -ex, ey, (D / 2, Hc / 2), m.walls),
+        "wall_y0": ([W / 2, 0.0, Hc / 2], ey, ex, (W / 2, Hc / 2), m.walls),
+        "wall_y1": ([W / 2, D, Hc / 2], -ey, ex, (W / 2, Hc / 2), m.walls),
     }
-    # procedural (grey) textures: a bitmap reflectance over the rectangle's (u, v) = its extent
-    from ..textures import diffuse
-    for name, mat, size in (("floor", m.floor, (W, D)), ("ceiling", m.ceiling, (W, D)),
-                            ("wall_x0", m.walls, (D, Hc)), ("wall_x1", m.walls, (D, Hc)),
-                            ("wall_y0", m.walls, (W, Hc)), ("wall_y1", m.walls, (W, Hc))):
-        if getattr(mat, "texture", None) is not None:
-            shapes[name]["bsdf"] = diffuse(mi, scene.seed, name, mat, size)
-    return shapes
+    return {name: {"type": "rectangle", "to_world": T(_frame(c, n, u, *half)),
+                   "bsdf": diffuse(mi, scene.seed, name, mat, (2 * half[0], 2 * half[1]))}
+            for name, (c, n, u, half, mat) in parts.items()}
 
 
 def emitter_shapes(scene: Scene) -> dict:
@@ -215,13 +214,44 @@ def scene_dict(scene: Scene, camera, pose, *, spp: int | None = None,
     return d
 
 
+WHITE = -1                  # the "channel" of an emitter that lights all three (a coloured room)
+LUMINANCE_RGB = (0.2126, 0.7152, 0.0722)   # Rec. 709 / sRGB primaries' Y weights (sum 1)
+
+
+def spectrally_flat(scene: Scene) -> bool:
+    """Whether every surface is grey (so that one RGB render carries three emitters)."""
+    from ..scene.schema import is_grey
+    m = scene.room.materials
+    return all(is_grey(x.reflectance) for x in (m.floor, m.walls, m.ceiling, *scene.room.furniture))
+
+
+def glossy(scene: Scene) -> bool:
+    """Whether any surface of the room is glossy (``roughness`` set)."""
+    m = scene.room.materials
+    return any(x.roughness is not None for x in (m.floor, m.walls, m.ceiling, *scene.room.furniture))
+
+
+def channel(img: np.ndarray, c: int) -> np.ndarray:
+    """One emitter's monochrome layer from an (h, w, 3) render: its channel ``c``, or for a white
+    emitter (:data:`WHITE`, a coloured room) the luminance Y of the three: the sensor is
+    monochrome with the photopic response its photometry assumes (docs/design.md, Sensor), and a
+    white emitter's direct image keeps its radiance (the weights sum to 1)."""
+    if c != WHITE:
+        return np.ascontiguousarray(img[..., c])
+    r, g, b = (np.float32(w) for w in LUMINANCE_RGB)
+    return r * img[..., 0] + g * img[..., 1] + b * img[..., 2]
+
+
 def set_emission(params, scene: Scene, channels: dict[str, int]) -> None:
-    """Light the emitters in ``channels`` (key → RGB channel 0..2); every other one goes dark
-    and is never sampled.  Several emitters may share a channel (e.g. an all-on render)."""
+    """Light the emitters in ``channels`` (key → RGB channel 0..2, or :data:`WHITE`: all three);
+    every other one goes dark and is never sampled.  Several emitters may share a channel (e.g.
+    an all-on render)."""
     for e in emitters(scene):
         rgb = [0.0, 0.0, 0.0]
         c = channels.get(e.key)
-        if c is not None:
+        if c == WHITE:
+            rgb = [e.radiance] * 3
+        elif c is not None:
             rgb[c] = e.radiance
         params[f"{e.key}.emitter.radiance.value"] = rgb
         params[f"{e.key}.emitter.sampling_weight"] = 1.0 if c is not None else 0.0

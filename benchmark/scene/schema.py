@@ -67,8 +67,45 @@ class Texture(Strict):
     scale_m: Annotated[float, Field(ge=0.01, le=10, allow_inf_nan=False)] | None = None
 
 
-class Material(Strict):
-    reflectance: Unit
+Rgb = tuple[Unit, Unit, Unit]
+Roughness = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+
+
+def is_grey(reflectance) -> bool:
+    """Whether a reflectance (a number or an RGB triple) is spectrally flat."""
+    return not isinstance(reflectance, tuple) or reflectance[0] == reflectance[1] == reflectance[2]
+
+
+class Gloss(Extensible):
+    """The surface finish keys a :class:`Material` and the furniture share: ``roughness`` (None:
+    matt, Lambertian, as always) makes the surface Mitsuba's ``roughplastic``, a diffuse base of
+    ``reflectance`` under a clear dielectric coat (index 1.49) with a GGX microfacet roughness
+    ``alpha = roughness`` (0: a perfectly smooth coat, Mitsuba's ``plastic``, that mirrors the
+    room; 0.05 a polished table, 0.3 a satin paint); ``specular`` scales the coat's reflection (1: a clear coat, about 4 % at normal
+    incidence).  Under the coat the base reflects a little less than a matt surface of the same
+    ``reflectance`` (the coat's Fresnel losses)."""
+
+    _omit: ClassVar[tuple[str, ...]] = ("roughness", "specular")
+
+    roughness: Roughness | None = None
+    specular: Unit | None = None
+
+    @model_validator(mode="after")
+    def _gloss(self):
+        if self.specular is not None and self.roughness is None:
+            raise ValueError("specular: only for a glossy surface (set roughness)")
+        return self
+
+    @property
+    def glossy(self) -> bool:
+        return self.roughness is not None
+
+
+class Material(Gloss):
+    """A room surface: ``reflectance`` (a number: grey; or [r, g, b] in linear RGB), an optional
+    procedural ``texture``, and a finish (:class:`Gloss`)."""
+
+    reflectance: Unit | Rgb
     texture: Texture | None = None
 
 
@@ -82,13 +119,33 @@ class AmbientNone(Strict):
     type: Literal["none"]
 
 
-class AmbientFixture(Strict):
-    """An unmodulated ceiling lamp (a distractor: bright, but no id)."""
+class AmbientFixture(Extensible):
+    """A ceiling lamp that broadcasts no id (a distractor: bright, but no id).
+
+    Steady, or mains-powered: ``flicker_hz`` (the light's frequency: twice the mains', 100 Hz on
+    50 Hz mains, 120 Hz on 60 Hz) with a ``flicker_depth`` d in [0, 1]: its light is
+    ``Φ · (1 + d · cos(2π f t + φ))`` (a sinusoid about its rated flux; d is the IEEE 1789
+    percent flicker (max − min) / (max + min); 1: the light goes dark at each trough), the phase
+    φ drawn from the scene seed (:func:`benchmark.occ.lamp_waveforms`)."""
+
+    _omit: ClassVar[tuple[str, ...]] = ("flicker_hz", "flicker_depth")
 
     type: Literal["fixture"]
     center_m: tuple[Float, Float]
     radius_m: Radius = 0.1
     luminous_flux_lm: Flux = 1000.0
+    flicker_hz: Annotated[float, Field(gt=0, le=10_000, allow_inf_nan=False)] | None = None
+    flicker_depth: Unit | None = None
+
+    @model_validator(mode="after")
+    def _flicker(self) -> "AmbientFixture":
+        if (self.flicker_hz is None) != (self.flicker_depth is None):
+            raise ValueError("flicker_hz and flicker_depth: give both (a flickering lamp) or neither")
+        return self
+
+    @property
+    def flickers(self) -> bool:
+        return self.flicker_hz is not None and self.flicker_depth > 0
 
 
 class AmbientWindow(Strict):
@@ -107,7 +164,7 @@ class AmbientWindow(Strict):
 Ambient = Annotated[Union[AmbientNone, AmbientFixture, AmbientWindow], Field(discriminator="type")]
 
 
-class Table(Strict):
+class Table(Gloss):
     """A table: a top ``size_m`` (width along x before ``yaw_deg``, depth) at ``height_m``, on four legs."""
 
     type: Literal["table"]
@@ -115,10 +172,10 @@ class Table(Strict):
     size_m: tuple[PosFloat, PosFloat] = (1.2, 0.7)
     height_m: Annotated[float, Field(ge=0.1, le=5, allow_inf_nan=False)] = 0.75
     yaw_deg: Float = 0.0
-    reflectance: Unit = 0.4
+    reflectance: Unit | Rgb = 0.4
 
 
-class Shelf(Strict):
+class Shelf(Gloss):
     """A closed shelf (a solid box) ``size_m`` (width, depth), ``height_m`` tall."""
 
     type: Literal["shelf"]
@@ -126,17 +183,17 @@ class Shelf(Strict):
     size_m: tuple[PosFloat, PosFloat] = (0.9, 0.4)
     height_m: Annotated[float, Field(ge=0.1, le=5, allow_inf_nan=False)] = 1.8
     yaw_deg: Float = 0.0
-    reflectance: Unit = 0.5
+    reflectance: Unit | Rgb = 0.5
 
 
-class Person(Strict):
+class Person(Gloss):
     """A standing person: a cylinder (body) ``radius_m`` wide and a sphere (head), ``height_m`` tall."""
 
     type: Literal["person"]
     center_m: tuple[Float, Float]
     height_m: Annotated[float, Field(ge=0.5, le=2.5, allow_inf_nan=False)] = 1.75
     radius_m: Annotated[float, Field(ge=0.05, le=0.6, allow_inf_nan=False)] = 0.2
-    reflectance: Unit = 0.35
+    reflectance: Unit | Rgb = 0.35
 
 
 Furniture = Annotated[Union[Table, Shelf, Person], Field(discriminator="type")]

@@ -1,0 +1,227 @@
+"""Rooms as they are (issue 18): coloured and glossy surfaces, mains-flicker lamps.
+
+Known answers: a mirror-like wall shows each LED where the mirror geometry puts it (the LED's
+centre reflected across the wall plane, projected by cv2.projectPoints), with the coat's Fresnel
+reflectance, in that LED's own layer only, and blinking at that LED's frequency; a flickering
+lamp's layer is weighted per row by its waveform's mean over each row's exposure window.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from benchmark.camera import Camera
+from benchmark.geometry import Pose, led_map
+from benchmark.scene import SceneError, load_scene, led_radiance, scene_from_dict
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+pytest.importorskip("mitsuba")
+sys.path.insert(0, os.path.dirname(__file__))
+
+import benchmark.render as R  # noqa: E402
+from benchmark.render import builder, windows  # noqa: E402
+from test_render import centroid  # noqa: E402
+
+ROUGH_MIRROR = 0.0            # a perfectly smooth coat (Mitsuba's plastic): a mirror-like gloss
+
+
+def ci_dict() -> dict:
+    return load_scene(os.path.join(ROOT, "scenes", "ci-small.yaml")).to_dict()
+
+
+# ------------------------------------------------------------------------------- the schema
+def test_defaults_dump_as_before_and_new_keys_dump_when_set():
+    d = ci_dict()
+    assert d["room"]["materials"]["walls"] == {"reflectance": 0.7, "texture": None}
+    d["room"]["materials"]["walls"] = {"reflectance": [0.8, 0.6, 0.4], "roughness": 0.05,
+                                       "specular": 0.5}
+    d["room"]["furniture"] = [{"type": "table", "center_m": [1.0, 1.0], "reflectance": [0.5, 0.3, 0.2],
+                               "roughness": 0.1}]
+    s = scene_from_dict(d)
+    assert s.to_dict()["room"]["materials"]["walls"] == {
+        "roughness": 0.05, "specular": 0.5, "reflectance": [0.8, 0.6, 0.4], "texture": None}
+    assert "specular" not in s.to_dict()["room"]["furniture"][0]
+    assert not builder.spectrally_flat(s) and builder.glossy(s)
+    assert R.channel_groups(s) == [[builder.led_key(i)] for i in range(9)]
+    assert scene_from_dict(s.to_dict()) == s
+
+
+@pytest.mark.parametrize("key,value,msg", [
+    ("walls", {"reflectance": 0.5, "specular": 0.5}, "specular: only for a glossy surface"),
+    ("walls", {"reflectance": [0.5, 0.5]}, "room.materials.walls.reflectance"),
+    ("walls", {"reflectance": [0.5, 0.5, 1.2]}, "room.materials.walls.reflectance"),
+    ("floor", {"reflectance": 0.5, "roughness": -0.1}, "room.materials.floor.roughness"),
+])
+def test_bad_materials_are_refused_naming_the_key(key, value, msg):
+    d = ci_dict()
+    d["room"]["materials"][key] = value
+    with pytest.raises(SceneError) as e:
+        scene_from_dict(d)
+    assert msg in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_a_grey_glossy_room_still_packs_three_emitters_per_render():
+    d = ci_dict()
+    d["room"]["materials"]["ceiling"] = {"reflectance": 0.8, "roughness": 0.2}
+    s = scene_from_dict(d)
+    assert builder.spectrally_flat(s) and len(R.channel_groups(s)) == 3
+
+
+# ------------------------------------------------------------------------- a mirror-like wall
+def mirror_scene(radius_m: float, **sensor) -> tuple:
+    """ci-small with mirror-like walls (grey, a smooth coat), a narrow camera (fx = 600 px,
+    320 x 240, ci-small's distortion; paths of two bounces) on the floor at the room's centre looking up at 48 degrees
+    towards wall x0: the frame holds the nine LEDs' mirror images and none of the LEDs."""
+    d = ci_dict()
+    d["leds"]["shape"]["radius_m"] = radius_m
+    d["room"]["materials"]["walls"] = {"reflectance": 0.5, "roughness": ROUGH_MIRROR}
+    d["camera"].update(resolution_px=[320, 240], focal_length_mm=1.5, principal_point_px=None)
+    d["camera"]["sensor"].update(sensor)
+    d["render"]["max_depth"] = 2            # camera -> wall -> LED: the reflection, and cheap
+    scene = scene_from_dict(d)
+    cam = Camera.from_spec(scene.camera, 1.0)
+    z = np.array([-2.0, 0.0, 2.2])
+    z /= np.linalg.norm(z)
+    x = np.array([0.0, 1.0, 0.0])
+    pose = Pose(0, np.array([1.0, 1.0, 0.0]), np.column_stack([x, np.cross(z, x), z]))
+    return scene, cam, pose
+
+
+def mirrored(scene) -> np.ndarray:
+    """The LED centres reflected across the plane of wall x0 (x = 0)."""
+    P = led_map(scene).positions.copy()
+    P[:, 0] *= -1
+    return P
+
+
+def fresnel(cos_i: np.ndarray, n: float = 1.49) -> np.ndarray:
+    """Unpolarised Fresnel reflectance of a dielectric of index n from air."""
+    cos_t = np.sqrt(1 - (1 - cos_i ** 2) / n ** 2)
+    rs = (cos_i - n * cos_t) / (cos_i + n * cos_t)
+    rp = (n * cos_i - cos_t) / (n * cos_i + cos_t)
+    return 0.5 * (rs ** 2 + rp ** 2)
+
+
+def mirror_image(cam, pose, center, radius, box, n=16):
+    """The exact mirror image of a horizontal disk, per pixel of ``box``: the fraction of the
+    pixel's rays (n x n) that, reflected in the wall x = 0, hit the disk, and that fraction
+    with each ray weighted by the coat's Fresnel reflectance at its angle of incidence
+    (``center`` is the disk's mirror image, so the rays are traced straight to it)."""
+    x0, y0, x1, y1 = box
+    o = (np.arange(n) + 0.5) / n - 0.5
+    U, V = np.meshgrid((np.arange(x0, x1 + 1)[:, None] + o).ravel(),
+                       (np.arange(y0, y1 + 1)[:, None] + o).ravel())
+    xn = cam.undistort_normalized(np.stack([U.ravel(), V.ravel()], -1))
+    d = np.column_stack([xn, np.ones(len(xn))]) @ pose.R_wc.T
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    t = (center[2] - pose.C[2]) / d[:, 2]
+    X = pose.C + t[:, None] * d
+    hit = (t > 0) & (((X[:, :2] - center[:2]) ** 2).sum(1) <= radius ** 2)
+    w = np.where(hit, fresnel(np.abs(d[:, 0])), 0.0)
+    per_pixel = lambda a: a.reshape(y1 - y0 + 1, n, x1 - x0 + 1, n).mean(axis=(1, 3))  # noqa: E731
+    return per_pixel(hit.astype(float)), per_pixel(w)
+
+
+@pytest.fixture(scope="module")
+def mirror():
+    scene, cam, pose = mirror_scene(0.04)
+    return scene, cam, pose, R.render_pose(scene, cam, pose, spp=64)
+
+
+def test_mirror_images_lie_where_the_mirror_geometry_puts_them(mirror):
+    import cv2
+    scene, cam, pose, layers = mirror
+    r = scene.leds.shape.radius_m
+    L = led_radiance(scene.leds.luminous_flux_lm, r)
+    P = mirrored(scene)
+    rvec = cv2.Rodrigues(pose.R_wc.T)[0]
+    uv = cv2.projectPoints(P, rvec, -pose.R_wc.T @ pose.C, cam.K, cam.dist)[0][:, 0]
+    assert windows.disk_window(cam, pose, led_map(scene).positions[4], r) is None  # no LED in view
+    err_proj, err_exact, level = [], [], []
+    for i in range(9):
+        x0, y0, x1, y1 = windows.disk_window(cam, pose, P[i], r)
+        box = (x0 - 3, y0 - 3, x1 + 3, y1 + 3)
+        assert box[0] >= 0 and box[1] >= 0 and box[2] < cam.width and box[3] < cam.height
+        cover, exact = mirror_image(cam, pose, P[i], r, box)
+        win = layers.leds[i][box[1]:box[3] + 1, box[0]:box[2] + 1]
+        bg = np.median(win[exact == 0])                     # the wall's own (diffuse) light
+        c = centroid(layers.leds[i] - bg, box, 0.01 * L)
+        yy, xx = np.mgrid[box[1]:box[3] + 1, box[0]:box[2] + 1]
+        want = np.array([(exact * xx).sum(), (exact * yy).sum()]) / exact.sum()
+        err_proj.append(np.linalg.norm(c - uv[i]))
+        err_exact.append(np.linalg.norm(c - want))
+        full = cover == 1.0                                 # the image's inner pixels
+        level.append((win[full] - bg).mean() / (L * exact[full].mean()))
+        # the reflection is LED i's alone: the other layers are flat (their wall light) there
+        for j in set(range(9)) - {i}:
+            wj = layers.leds[j][box[1]:box[3] + 1, box[0]:box[2] + 1]
+            assert abs(wj[full].mean() - np.median(wj[exact == 0])) < 0.003 * L * exact.max(), (i, j)
+    # measured: 0.08-0.20 px from the projected mirror image (its perspective and Fresnel bias:
+    # a 4 cm disk seen obliquely), 0.05 px median, 0.10 max, from the exact image (Monte Carlo
+    # noise: the smooth coat's reflection is sampled in about half the paths)
+    assert max(err_proj) < 0.5, err_proj
+    assert np.median(err_exact) < 0.08 and max(err_exact) < 0.15, err_exact
+    # its radiance: the LED's times the coat's Fresnel reflectance (measured 0.989-1.009 of it)
+    assert 0.97 < min(level) and max(level) < 1.03, level
+
+
+def test_mirror_images_blink_at_their_leds_frequencies():
+    """Decoded mode on a frame of the mirror images alone (8 cm LEDs: 3 stripe periods at 2 kHz
+    across each image): each image is a blob at its mirror-geometry position, and is given its
+    own LED's id, at that LED's frequency (measured: all nine)."""
+    from benchmark import detect as D
+    from benchmark.seeds import rng
+    from benchmark.sensor import Sensor, compose
+    scene, cam, pose = mirror_scene(0.08, exposure_s=1e-4)
+    layers = R.render_pose(scene, cam, pose, spp=16)
+    g = rng(scene.seed, "test-frame", 0)
+    sensor = Sensor.from_spec(scene.camera, 1.0)
+    dn = sensor.capture(compose(layers, range(9), scene, 0, g), g)
+    lm = led_map(scene)
+    det = D.detect(dn, cam, lm, mode="decoded", black_level=scene.camera.sensor.black_level_dn,
+                   saturation_dn=sensor.saturation_dn)
+    uv = cam.project(mirrored(scene), pose.R_wc, pose.C)
+    named = 0
+    for k in range(len(det)):
+        near = np.hypot(*(uv - det.uv[k]).T)
+        j = int(near.argmin())
+        assert near[j] < 0.5, (det.uv[k], uv[j])     # a mirror image (measured <= 0.30 px)
+        if det.led_id[k] >= 0:
+            named += 1
+            assert det.led_id[k] == j, (k, det.led_id[k], j)
+            f = scene.leds.modulation.frequencies_hz[j]
+            assert abs(det.frequency_hz[k] - f) < 0.015 * f, (det.frequency_hz[k], f)  # (<= 0.7 %)
+    assert named == 9, (named, det)
+
+
+# ---------------------------------------------------------------------------- a coloured room
+def test_a_coloured_room_is_seen_through_its_luminance():
+    """Light that reflects once (paths of two bounces) off walls of RGB reflectance rho reads, on
+    the monochrome sensor, as off grey walls of rho's luminance Y (Rec. 709 weights): the
+    coloured room renders each LED alone in white and keeps Y of the three channels.  The LEDs'
+    direct images keep their radiance exactly."""
+    rgb = (0.8, 0.6, 0.4)
+    y = float(np.dot(builder.LUMINANCE_RGB, rgb))
+    layers, groups = {}, {}
+    for name, walls in (("rgb", list(rgb)), ("grey", y)):
+        d = ci_dict()
+        d["room"]["materials"]["walls"] = {"reflectance": walls}
+        d["room"]["materials"]["floor"] = {"reflectance": [0.3, 0.3, 0.3],
+                                           "texture": {"type": "wood"}}
+        d["render"]["max_depth"] = 2
+        scene = scene_from_dict(d)
+        cam = Camera.from_spec(scene.camera, 0.25)
+        pose = Pose(0, np.array([1.0, 1.0, 0.0]), np.eye(3))
+        layers[name] = R.render_pose(scene, cam, pose, spp=64)
+        groups[name] = len(R.channel_groups(scene))
+    assert groups == {"rgb": 9, "grey": 3}
+    L = led_radiance(scene.leds.luminous_flux_lm, scene.leds.shape.radius_m)
+    a, b = (layers[k].compose() for k in ("rgb", "grey"))
+    inner = a > 0.999 * L                                # the LEDs' faces: exactly L (+ bounce)
+    assert inner.sum() > 50 and np.abs(a[inner] - b[inner]).mean() < 1e-4 * L   # (1.2e-5 L)
+    walls = a < 0.01 * L
+    ratio = a[walls].sum() / b[walls].sum()
+    assert abs(ratio - 1) < 0.005, ratio                # (measured 0.9997)
