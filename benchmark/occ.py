@@ -119,6 +119,36 @@ class ChipSequence(Waveform):
         return np.asarray(self.chips, dtype=float)[k]
 
 
+@dataclass(frozen=True)
+class Flicker(Waveform):
+    """A mains lamp's light about its rated level: ``1 + depth · cos(2π f t + 2π f φ)`` (mean 1,
+    in [1 − depth, 1 + depth]; f the light's frequency, twice the mains')."""
+
+    frequency_hz: float
+    depth: float
+    phase_s: float = 0.0
+
+    def integral(self, t):
+        w = 2 * np.pi * self.frequency_hz
+        t = np.asarray(t, dtype=float)
+        return t + self.depth * (np.sin(w * (t + self.phase_s)) - np.sin(w * self.phase_s)) / w
+
+    def value(self, t):
+        w = 2 * np.pi * self.frequency_hz
+        return 1 + self.depth * np.cos(w * (np.asarray(t, dtype=float) + self.phase_s))
+
+
+def lamp_waveform(ambient, seed: int) -> Flicker | None:
+    """The waveform of a flickering ``room.ambient`` lamp (None: it is steady, or there is none):
+    free-running, its phase drawn from the scene seed (the mains' phase at the frame's start is
+    as random as the LEDs')."""
+    if not getattr(ambient, "flickers", False):
+        return None
+    f = float(ambient.flicker_hz)
+    return Flicker(f, float(ambient.flicker_depth),
+                   float(scene_rng(seed, "lamp-phase", 0).uniform(0, 1 / f)))
+
+
 def ook_packet(led_id: int, id_bits: int) -> np.ndarray:
     """The chips of one packet: HEADER + Manchester(id bits MSB first + even parity)."""
     if not 0 <= int(led_id) < 2 ** id_bits:

@@ -44,7 +44,7 @@ import numpy as np
 from . import sensor_kernel
 from .camera import Camera
 from .errors import DetectError
-from .occ import led_waveforms, line_weights
+from .occ import lamp_waveform, led_waveforms, line_weights
 from .photometry import PHOTON_ENERGY_J
 from .scene import CameraSpec, SensorSpec
 from .seeds import rng as scene_rng
@@ -413,7 +413,9 @@ def _get(obj: Any, name: str) -> Any:
 def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = None,
             rng: np.random.Generator | None = None, *, t0: float | None = None,
             return_weights: bool = False):
-    """One frame's radiance: ``ambient + Σ_i w_i(line) · layer_i`` over the active LEDs.
+    """One frame's radiance: ``ambient + Σ_i w_i(line) · layer_i`` over the active LEDs (the
+    ambient layer itself weighted per line by its lamp's waveform when ``room.ambient`` flickers,
+    :func:`benchmark.occ.lamp_waveform`).
 
     ``layers``: anything with ``ambient`` (H, W) and ``leds`` {led_id: (H, W)} (``PoseLayers`` or a
     mapping).  Inactive LEDs contribute nothing, not even reflections.  With rolling shutter, line s
@@ -438,6 +440,10 @@ def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = Non
         t0 = frame_start_time(g)
     active = [int(i) for i in active_leds]
     waves = led_waveforms(scene.leds.modulation, active, scene.seed)
+    lamp = lamp_waveform(scene.room.ambient, scene.seed)
+    if lamp is not None:       # a mains lamp: its layer weighted per line like an LED's
+        lw = line_weights(lamp, n_lines, t0, line_time, s.exposure_s).astype(np.float32)
+        ambient = ambient * (lw[:, None] if s.readout == "rows" else lw[None, :])
     weights = {}
     # sparse layers (benchmark.render.LedLayers) are summed without being made dense
     sparse = hasattr(led_layers, "weighted_sum")

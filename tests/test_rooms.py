@@ -225,3 +225,87 @@ def test_a_coloured_room_is_seen_through_its_luminance():
     walls = a < 0.01 * L
     ratio = a[walls].sum() / b[walls].sum()
     assert abs(ratio - 1) < 0.005, ratio                # (measured 0.9997)
+
+
+# ------------------------------------------------------------------------- a flickering lamp
+def flicker_scene(depth: float | None, hz: float = 100.0, **room):
+    d = ci_dict()
+    amb = {"type": "fixture", "center_m": [0.3, 1.2], "radius_m": 0.08, "luminous_flux_lm": 900.0}
+    if depth is not None:
+        amb.update(flicker_hz=hz, flicker_depth=depth)
+    d["room"]["ambient"] = amb
+    d["room"].update(room)
+    return scene_from_dict(d)
+
+
+def test_flicker_keys_are_checked_and_left_out_of_the_dump_when_unset():
+    assert "flicker_hz" not in flicker_scene(None).to_dict()["room"]["ambient"]
+    assert flicker_scene(0.5).to_dict()["room"]["ambient"]["flicker_hz"] == 100.0
+    d = flicker_scene(None).to_dict()
+    for extra, msg in (({"flicker_hz": 100.0}, "flicker_hz and flicker_depth"),
+                       ({"flicker_hz": 100.0, "flicker_depth": 1.5}, "room.ambient.flicker_depth"),
+                       ({"flicker_hz": -100.0, "flicker_depth": 0.5}, "room.ambient.flicker_hz")):
+        d["room"]["ambient"] = {**flicker_scene(None).to_dict()["room"]["ambient"], **extra}
+        with pytest.raises(SceneError) as e:
+            scene_from_dict(d)
+        assert msg in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("hz,depth", [(100.0, 1.0), (120.0, 0.3)])
+def test_a_flickering_lamp_is_weighted_per_row_by_its_waveform(hz, depth):
+    """The lamp's layer in a frame, row by row, is its rendered layer times the mean of
+    1 + depth cos(2 pi f t + phase) over the row's exposure window [t0 + r row_time, ... +
+    exposure]: integrated here numerically (a fine midpoint sum), the renderer analytically."""
+    from benchmark.occ import lamp_waveform
+    from benchmark.sensor import compose
+    scene = flicker_scene(depth, hz)
+    H, W = 48, 64
+    layers = {"ambient": np.linspace(1.0, 2.0, H * W, dtype=np.float32).reshape(H, W), "leds": {}}
+    s = scene.camera.sensor
+    frame, _, t0 = compose(layers, [], scene, 0, np.random.default_rng(1), return_weights=True)
+    row_time = s.row_time_s * scene.camera.resolution_px[1] / H
+    phase = lamp_waveform(scene.room.ambient, scene.seed).phase_s
+    k = (np.arange(2000) + 0.5) / 2000
+    t = t0 + np.arange(H)[:, None] * row_time + k[None, :] * s.exposure_s
+    want = (1 + depth * np.cos(2 * np.pi * hz * (t + phase))).mean(axis=1)
+    got = frame.mean(axis=1) / layers["ambient"].mean(axis=1)
+    assert np.abs(got - want).max() < 1e-5, np.abs(got - want).max()
+    assert got.max() - got.min() > depth      # (the rows span most of a 100-120 Hz period)
+    # steady: exactly as before
+    steady = compose(layers, [], flicker_scene(None), 0, np.random.default_rng(1))
+    assert np.array_equal(steady, layers["ambient"])
+
+
+def test_a_flickering_lamp_gets_no_led_id():
+    """A 100 Hz lamp at full depth in view, lighting the room: its slow stripes over the frame
+    and its own striped face are given no LED id, and the LEDs are decoded as well as with the
+    lamp steady (the same layers, the same frame times and noise)."""
+    from benchmark import detect as D
+    from benchmark.geometry import poses
+    from benchmark.seeds import rng
+    from benchmark.sensor import Sensor, compose
+    sys.path.insert(0, os.path.dirname(__file__))
+    from synthetic import projected_centres
+    scene, steady = flicker_scene(1.0), flicker_scene(None)
+    cam = Camera.from_spec(scene.camera, 1.0)
+    sensor = Sensor.from_spec(scene.camera, 1.0)
+    lm = led_map(scene)
+    lamp = [e for e in builder.emitters(scene) if e.key == builder.AMBIENT_KEY][0]
+    right = {"flicker": 0, "steady": 0}
+    lamp_seen = 0
+    for pose in (poses(scene)[0], poses(scene)[3]):    # (the lamp's face cut in two by a stripe)
+        layers = R.render_pose(scene, cam, pose, spp=16)
+        exp = projected_centres(scene, pose, cam)
+        lamp_uv = cam.project(lamp.center[None], pose.R_wc, pose.C)[0]
+        lamp_seen += bool(cam.in_image(lamp_uv[None], 0.0)[0])
+        for name, sc in (("flicker", scene), ("steady", steady)):
+            g = rng(scene.seed, "test-frame", pose.pose_id)
+            dn = sensor.capture(compose(layers, range(9), sc, pose.pose_id, g), g)
+            det = D.detect(dn, cam, lm, mode="decoded", black_level=sc.camera.sensor.black_level_dn,
+                           saturation_dn=sensor.saturation_dn)
+            for i, u, v in zip(det.led_id, det.u, det.v):
+                if i >= 0:
+                    assert i in exp and np.hypot(u - exp[i][0], v - exp[i][1]) < 1.0, (name, i, u, v)
+                    right[name] += 1
+    assert lamp_seen == 2
+    assert right["flicker"] >= right["steady"] == 18, right       # (measured: 18 and 18)
