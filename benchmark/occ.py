@@ -138,15 +138,15 @@ class Flicker(Waveform):
         return 1 + self.depth * np.cos(w * (np.asarray(t, dtype=float) + self.phase_s))
 
 
-def lamp_waveform(ambient, seed: int) -> Flicker | None:
-    """The waveform of a flickering ``room.ambient`` lamp (None: it is steady, or there is none):
-    free-running, its phase drawn from the scene seed (the mains' phase at the frame's start is
-    as random as the LEDs')."""
+def lamp_waveform(ambient, seed: int, k: int = 0) -> Flicker | None:
+    """The waveform of ``room.ambient``'s k-th light where it flickers (None: it is steady):
+    free-running, its phase drawn from the scene seed and k (the mains' phase at the frame's
+    start is as random as the LEDs')."""
     if not getattr(ambient, "flickers", False):
         return None
     f = float(ambient.flicker_hz)
     return Flicker(f, float(ambient.flicker_depth),
-                   float(scene_rng(seed, "lamp-phase", 0).uniform(0, 1 / f)))
+                   float(scene_rng(seed, "lamp-phase", k).uniform(0, 1 / f)))
 
 
 def ook_packet(led_id: int, id_bits: int) -> np.ndarray:

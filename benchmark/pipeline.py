@@ -195,6 +195,8 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
     if keep_layers:
         base = f"layers/pose_{pose.pose_id:04d}"
         out[f"{base}/ambient.exr"] = exr_bytes(layers.ambient)
+        for k, layer in sorted(layers.lamps.items()):      # flickering lamps (room.ambient.k)
+            out[f"{base}/lamp_{k}.exr"] = exr_bytes(layer)
         for i, layer in sorted(layers.leds.items()):
             out[f"{base}/led_{i:02d}.exr"] = exr_bytes(layer)
     return out

@@ -44,7 +44,7 @@ import numpy as np
 from . import sensor_kernel
 from .camera import Camera
 from .errors import DetectError
-from .occ import lamp_waveform, led_waveforms, line_weights
+from .occ import Constant, lamp_waveform, led_waveforms, line_weights
 from .photometry import PHOTON_ENERGY_J
 from .scene import CameraSpec, SensorSpec
 from .seeds import rng as scene_rng
@@ -413,9 +413,9 @@ def _get(obj: Any, name: str) -> Any:
 def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = None,
             rng: np.random.Generator | None = None, *, t0: float | None = None,
             return_weights: bool = False):
-    """One frame's radiance: ``ambient + Σ_i w_i(line) · layer_i`` over the active LEDs (the
-    ambient layer itself weighted per line by its lamp's waveform when ``room.ambient`` flickers,
-    :func:`benchmark.occ.lamp_waveform`).
+    """One frame's radiance: ``ambient + Σ_k w_k(line) · lamp_k + Σ_i w_i(line) · layer_i`` over
+    the active LEDs and the flickering lamps of ``room.ambient`` (``layers.lamps``, each weighted
+    by its waveform, :func:`benchmark.occ.lamp_waveform`).
 
     ``layers``: anything with ``ambient`` (H, W) and ``leds`` {led_id: (H, W)} (``PoseLayers`` or a
     mapping).  Inactive LEDs contribute nothing, not even reflections.  With rolling shutter, line s
@@ -440,10 +440,12 @@ def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = Non
         t0 = frame_start_time(g)
     active = [int(i) for i in active_leds]
     waves = led_waveforms(scene.leds.modulation, active, scene.seed)
-    lamp = lamp_waveform(scene.room.ambient, scene.seed)
-    if lamp is not None:       # a mains lamp: its layer weighted per line like an LED's
-        lw = line_weights(lamp, n_lines, t0, line_time, s.exposure_s).astype(np.float32)
-        ambient = ambient * (lw[:, None] if s.readout == "rows" else lw[None, :])
+    lamps = (layers.get("lamps") if isinstance(layers, Mapping) else getattr(layers, "lamps", None))
+    for k, lay in (lamps or {}).items():     # a mains lamp: its layer weighted per line like an LED's
+        # (a lamp the scene calls steady, e.g. layers re-composed without flicker: at its mean)
+        wave = lamp_waveform(scene.room.ambients[k][1], scene.seed, k) or Constant(1.0)
+        lw = line_weights(wave, n_lines, t0, line_time, s.exposure_s).astype(np.float32)
+        ambient = ambient + lay * (lw[:, None] if s.readout == "rows" else lw[None, :])
     weights = {}
     # sparse layers (benchmark.render.LedLayers) are summed without being made dense
     sparse = hasattr(led_layers, "weighted_sum")
@@ -463,7 +465,7 @@ def compose(layers: Any, active_leds: Iterable[int], scene, frame_key: Any = Non
         out = led_layers.weighted_sum(weights, 0 if s.readout == "rows" else 1, (H, W))
         has_ambient = (layers.get("has_ambient", True) if isinstance(layers, Mapping)
                        else getattr(layers, "has_ambient", True))
-        if has_ambient:          # (a render without an ambient light has a zero layer)
+        if has_ambient or lamps:     # (a render without an ambient light has a zero layer)
             out += ambient
     return (out, weights, t0) if return_weights else out
 

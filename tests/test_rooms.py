@@ -260,7 +260,8 @@ def test_a_flickering_lamp_is_weighted_per_row_by_its_waveform(hz, depth):
     from benchmark.sensor import compose
     scene = flicker_scene(depth, hz)
     H, W = 48, 64
-    layers = {"ambient": np.linspace(1.0, 2.0, H * W, dtype=np.float32).reshape(H, W), "leds": {}}
+    lamp = np.linspace(1.0, 2.0, H * W, dtype=np.float32).reshape(H, W)
+    layers = {"ambient": np.zeros((H, W), np.float32), "leds": {}, "lamps": {0: lamp}}
     s = scene.camera.sensor
     frame, _, t0 = compose(layers, [], scene, 0, np.random.default_rng(1), return_weights=True)
     row_time = s.row_time_s * scene.camera.resolution_px[1] / H
@@ -268,12 +269,13 @@ def test_a_flickering_lamp_is_weighted_per_row_by_its_waveform(hz, depth):
     k = (np.arange(2000) + 0.5) / 2000
     t = t0 + np.arange(H)[:, None] * row_time + k[None, :] * s.exposure_s
     want = (1 + depth * np.cos(2 * np.pi * hz * (t + phase))).mean(axis=1)
-    got = frame.mean(axis=1) / layers["ambient"].mean(axis=1)
+    got = frame.mean(axis=1) / lamp.mean(axis=1)
     assert np.abs(got - want).max() < 1e-5, np.abs(got - want).max()
     assert got.max() - got.min() > depth      # (the rows span most of a 100-120 Hz period)
-    # steady: exactly as before
-    steady = compose(layers, [], flicker_scene(None), 0, np.random.default_rng(1))
-    assert np.array_equal(steady, layers["ambient"])
+    # a steady light is in the ambient layer, added as it is
+    steady = compose({"ambient": lamp, "leds": {}}, [], flicker_scene(None), 0,
+                     np.random.default_rng(1))
+    assert np.array_equal(steady, lamp)
 
 
 def test_a_flickering_lamp_gets_no_led_id():
@@ -309,3 +311,41 @@ def test_a_flickering_lamp_gets_no_led_id():
                     right[name] += 1
     assert lamp_seen == 2
     assert right["flicker"] >= right["steady"] == 18, right       # (measured: 18 and 18)
+
+
+def test_a_window_and_a_flickering_lamp_have_their_own_layers():
+    """``room.ambient`` as a list (a window and a mains lamp): the window is in the ambient layer,
+    the lamp in a layer of its own, and all of them add up to the plain all-on render."""
+    from test_render import block_z
+    d = flicker_scene(1.0).to_dict()
+    window = {"type": "window", "wall": "x0", "center_m": [1.0, 1.2], "size_m": [1.0, 0.8],
+              "radiance_w_m2_sr": 20.0}
+    d["room"]["ambient"] = [window, d["room"]["ambient"]]
+    scene = scene_from_dict(d)
+    assert [e.key for e in builder.emitters(scene)][-2:] == ["ambient", "ambient_1"]
+    cam = Camera.from_spec(scene.camera, 0.25)
+    pose = Pose(0, np.array([1.2, 1.0, 0.0]), np.eye(3))
+    layers = R.render_pose(scene, cam, pose, spp=64)
+    assert list(layers.lamps) == [1] and layers.has_ambient
+    lamp = builder.emitters(scene)[-1]
+    uv = cam.project(lamp.center[None], pose.R_wc, pose.C)[0]
+    u, v = (int(round(c)) for c in uv)
+    L = led_radiance(900.0, 0.08)
+    # (the ambient layer there: the window's light on the lamp's face, 2.6 % of L)
+    assert layers.lamps[1][v, u] > 0.999 * L and layers.ambient[v, u] < 0.05 * L
+    ref = R.render_naive(scene, cam, pose, spp=64)
+    diff = layers.compose().astype(float) - ref
+    assert np.abs(block_z(diff)).max() < 6
+    assert abs(diff.mean()) < 0.01 * ref.mean()
+    # a list of one light is that light
+    d["room"]["ambient"] = [window]
+    assert R.channel_groups(scene_from_dict(d))[-1] == ["ambient"]
+
+
+def test_ambient_list_errors_name_the_light():
+    d = flicker_scene(None).to_dict()
+    d["room"]["ambient"] = [d["room"]["ambient"], {"type": "window", "wall": "x0", "center_m": [1.0, 2.0],
+                                                   "size_m": [1.0, 0.8]}]
+    with pytest.raises(SceneError) as e:
+        scene_from_dict(d)
+    assert "room.ambient.1.center_m: the window" in str(e.value), str(e.value)

@@ -48,7 +48,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from collections.abc import Mapping
 from typing import Any, Callable
 
@@ -216,10 +216,16 @@ class PoseLayers:
     leds: Mapping                # led_id -> (H, W) float32 radiance of that LED alone incl. bounce
     #                              (a dict, or a :class:`LedLayers` of sparse split-render layers)
     has_ambient: bool = True     # False: ``ambient`` is all zeros (compose skips adding it)
+    # k -> (H, W) float32: the layer of ``room.ambient``'s k-th light where it flickers (mains):
+    # not in ``ambient``, it is weighted per line by its own waveform (benchmark.sensor.compose)
+    lamps: dict = field(default_factory=dict)
 
     def compose(self, weights: dict[int, float] | None = None, ambient: float = 1.0) -> np.ndarray:
-        """``ambient * ambient_layer + sum_i weights[i] * led_layer_i`` (all LEDs at 1 by default)."""
+        """``ambient * (ambient_layer + the lamp layers) + sum_i weights[i] * led_layer_i`` (all
+        LEDs at 1 by default; a flickering lamp at its mean)."""
         out = self.ambient.astype(np.float32) * np.float32(ambient)
+        for lamp in self.lamps.values():
+            out = out + np.float32(ambient) * lamp
         for i in self.leds:
             w = 1.0 if weights is None else weights.get(i, 0.0)
             if w:
@@ -424,16 +430,28 @@ def render_pose(scene: Scene, camera: Camera, pose: Pose, *, spp: int | None = N
                 chans = _render_split(r, keys, cs, spp, led_spp, seed)
             layers.update(zip(keys, chans))
             _advance(progress)
-    from .builder import AMBIENT_KEY
-    ambient = layers.pop(AMBIENT_KEY, None)
+    ambient, lamps = _ambient_layers(scene, layers)
     has_ambient = ambient is not None
     if ambient is None:
         ambient = np.zeros((H, W), dtype=np.float32)
-    elif isinstance(ambient, SparseLayer):
-        ambient = ambient.dense()
     leds = {int(k.split("_")[1]): v for k, v in layers.items()}
     return PoseLayers(pose_id=pose.pose_id, ambient=ambient, leds=LedLayers(leds),
-                      has_ambient=has_ambient)
+                      has_ambient=has_ambient, lamps=lamps)
+
+
+def _ambient_layers(scene: Scene, layers: dict) -> tuple[np.ndarray | None, dict]:
+    """Takes ``room.ambient``'s layers out of ``layers``: the steady lights summed into one dense
+    layer (None: there is none), the flickering lamps' each its own ({k: layer})."""
+    from .builder import ambient_key
+    ambient, lamps = None, {}
+    for k, (_, amb) in enumerate(scene.room.ambients):
+        v = layers.pop(ambient_key(k))
+        v = v.dense() if isinstance(v, SparseLayer) else v
+        if getattr(amb, "flickers", False):
+            lamps[k] = v
+        else:
+            ambient = v if ambient is None else ambient + v
+    return ambient, lamps
 
 
 def _render_split(r: _Renderer, keys: list[str], cs: list[int], spp: int, led_spp: int,
@@ -484,14 +502,14 @@ def render_naive(scene: Scene, camera: Camera, pose: Pose, *, leds=None, ambient
                  spp: int | None = None, seed_key: Any = "naive",
                  crop: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """One plain path-traced frame, (H, W) float32, with the LEDs ``leds`` (all by default)
-    and, if ``ambient``, the ambient fixture on.  The reference for tests and the baseline of
+    and, if ``ambient``, the ambient lights on (steady, a flickering lamp at its mean).  The reference for tests and the baseline of
     the performance harness (a frame rendered the obvious way).  ``crop`` = (x0, y0, w, h)
     renders only that film crop window (the same pixels, as a (h, w) array)."""
-    from .builder import AMBIENT_KEY, emitters, film_dict, led_key, sampler_dict
+    from .builder import ambient_key, emitters, film_dict, led_key, sampler_dict
     spp = int(spp or scene.render.spp)
     on = {led_key(int(i)) for i in (range(scene.leds.n) if leds is None else leds)}
     if ambient:
-        on.add(AMBIENT_KEY)
+        on.update(ambient_key(k) for k in range(len(scene.room.ambients)))
     keys = [e.key for e in emitters(scene) if e.key in on]
     shape = (camera.height, camera.width) if crop is None else (int(crop[3]), int(crop[2]))
     if not keys:

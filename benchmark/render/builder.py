@@ -63,7 +63,7 @@ def led_key(i: int) -> str:
 
 
 def emitters(scene: Scene) -> list[Emitter]:
-    """The LEDs (ids 0..n-1 in order) then, where present, the ambient fixture."""
+    """The LEDs (ids 0..n-1 in order) then ``room.ambient``'s lights (fixtures, windows)."""
     L = scene.leds
     r = L.shape.radius_m
     rad = led_radiance(L.luminous_flux_lm, r)
@@ -78,20 +78,26 @@ def emitters(scene: Scene) -> list[Emitter]:
             tilted.append(replace(e, normal=tuple(map(float, n)),
                                   u=tuple(map(float, u / np.linalg.norm(u)))))
         out = tilted
-    amb = scene.room.ambient
-    if isinstance(amb, AmbientFixture):
-        z = scene.room.size_m[2]
-        fix = Emitter(AMBIENT_KEY, np.array([*amb.center_m, z], dtype=float), amb.radius_m,
-                      led_radiance(amb.luminous_flux_lm, amb.radius_m))
-        for e in out:
-            if (abs(e.center[2] - z) < 1e-3
-                    and np.hypot(*(e.center[:2] - fix.center[:2])) < e.radius + fix.radius):
-                raise SceneError(f"room.ambient: the fixture overlaps LED {e.key[4:].lstrip('0') or 0}"
-                                 " on the ceiling")
-        out.append(fix)
-    elif isinstance(amb, AmbientWindow):
-        out.append(window_emitter(scene, amb))
+    leds = list(out)
+    for k, (name, amb) in enumerate(scene.room.ambients):
+        if isinstance(amb, AmbientFixture):
+            z = scene.room.size_m[2]
+            fix = Emitter(ambient_key(k), np.array([*amb.center_m, z], dtype=float), amb.radius_m,
+                          led_radiance(amb.luminous_flux_lm, amb.radius_m))
+            for e in leds:
+                if (abs(e.center[2] - z) < 1e-3
+                        and np.hypot(*(e.center[:2] - fix.center[:2])) < e.radius + fix.radius):
+                    raise SceneError(f"{name}: the fixture overlaps LED "
+                                     f"{e.key[4:].lstrip('0') or 0} on the ceiling")
+            out.append(fix)
+        elif isinstance(amb, AmbientWindow):
+            out.append(replace(window_emitter(scene, amb), key=ambient_key(k)))
     return out
+
+
+def ambient_key(k: int) -> str:
+    """The Mitsuba id of ``room.ambient``'s k-th light: ``ambient``, ``ambient_1``, ..."""
+    return AMBIENT_KEY if k == 0 else f"{AMBIENT_KEY}_{k}"
 
 
 def _mi(scene: Scene):

@@ -107,34 +107,34 @@ def check_furniture(scene: Scene) -> None:
 
 
 def check_fixture(scene: Scene) -> None:
-    amb = scene.room.ambient
-    if amb.type != "fixture":
-        return
     W, D, H = scene.room.size_m
-    x, y = amb.center_m
-    if not (0 <= x <= W and 0 <= y <= D):
-        raise ValueError("room.ambient.center_m: the fixture is outside the room")
     L = scene.leds
-    if abs(L.height_m - H) < 1e-3:     # on the ceiling with the LEDs: must not overlap one
-        d = np.hypot(*(_led_xy(scene) - np.array([x, y])).T)
-        if d.min() < L.shape.radius_m + amb.radius_m:
-            raise ValueError(f"room.ambient: the fixture overlaps LED {int(d.argmin())} on "
-                             "the ceiling")
+    for key, amb in scene.room.ambients:
+        if amb.type != "fixture":
+            continue
+        x, y = amb.center_m
+        if not (0 <= x <= W and 0 <= y <= D):
+            raise ValueError(f"{key}.center_m: the fixture is outside the room")
+        if abs(L.height_m - H) < 1e-3:     # on the ceiling with the LEDs: must not overlap one
+            d = np.hypot(*(_led_xy(scene) - np.array([x, y])).T)
+            if d.min() < L.shape.radius_m + amb.radius_m:
+                raise ValueError(f"{key}: the fixture overlaps LED {int(d.argmin())} on "
+                                 "the ceiling")
 
 
 def check_window(scene: Scene) -> None:
-    amb = scene.room.ambient
-    if amb.type != "window":
-        return
     W, D, H = scene.room.size_m
-    length = W if amb.wall in ("y0", "y1") else D
-    (a, z), (w, h) = amb.center_m, amb.size_m
-    if not (a - w / 2 >= 0 and a + w / 2 <= length):
-        raise ValueError(f"room.ambient.center_m: the window ({w:g} m wide at {a:g} m) is "
-                         f"not inside wall {amb.wall} (0..{length:g} m along it)")
-    if not (z - h / 2 >= 0 and z + h / 2 <= H):
-        raise ValueError(f"room.ambient.center_m: the window ({h:g} m tall at {z:g} m) is "
-                         f"not inside wall {amb.wall} (0..{H:g} m high)")
+    for key, amb in scene.room.ambients:
+        if amb.type != "window":
+            continue
+        length = W if amb.wall in ("y0", "y1") else D
+        (a, z), (w, h) = amb.center_m, amb.size_m
+        if not (a - w / 2 >= 0 and a + w / 2 <= length):
+            raise ValueError(f"{key}.center_m: the window ({w:g} m wide at {a:g} m) is "
+                             f"not inside wall {amb.wall} (0..{length:g} m along it)")
+        if not (z - h / 2 >= 0 and z + h / 2 <= H):
+            raise ValueError(f"{key}.center_m: the window ({h:g} m tall at {z:g} m) is "
+                             f"not inside wall {amb.wall} (0..{H:g} m high)")
 
 
 # ------------------------------------------------------------------------------------------- lens

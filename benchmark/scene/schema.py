@@ -199,11 +199,31 @@ class Person(Gloss):
 Furniture = Annotated[Union[Table, Shelf, Person], Field(discriminator="type")]
 
 
+MAX_AMBIENT = 8
+
+
 class Room(Strict):
     size_m: tuple[RoomSide, RoomSide, RoomSide]
     materials: Materials = Materials()
-    ambient: Ambient = AmbientNone(type="none")
+    # one light that broadcasts no id, or a list of them (a window and a lamp)
+    ambient: Ambient | list[Ambient] = AmbientNone(type="none")
     furniture: list[Furniture] = Field(default_factory=list, max_length=64)  # occluders
+
+    @field_validator("ambient")
+    @classmethod
+    def _few(cls, v):
+        if isinstance(v, list) and len(v) > MAX_AMBIENT:
+            raise ValueError(f"at most {MAX_AMBIENT} lights (got {len(v)})")
+        return v
+
+    @property
+    def ambients(self) -> list[tuple[str, AmbientFixture | AmbientWindow]]:
+        """(key, light) of each ``ambient`` light that is not ``none``, in order; the key names it
+        in messages (``room.ambient``, or ``room.ambient.1`` in a list)."""
+        amb = self.ambient
+        items = [("room.ambient", amb)] if not isinstance(amb, list) else [
+            (f"room.ambient.{k}", a) for k, a in enumerate(amb)]
+        return [(k, a) for k, a in items if a.type != "none"]
 
 
 # ----------------------------------------------------------------------------------------- LEDs
