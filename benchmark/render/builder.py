@@ -1,10 +1,10 @@
 """The Mitsuba scene of a :class:`benchmark.scene.Scene`.
 
 The room is a closed box of six inward-facing rectangles (floor, four walls, ceiling) with the
-materials of ``room.materials`` (matt or glossy, grey or RGB: :func:`benchmark.textures.bsdf`).  Each LED is a downward-facing disk at
-``leds.height_m`` with the ceiling's diffuse BSDF and an area emitter; the optional ambient
-fixture (``room.ambient.type == 'fixture'``) is another such disk; an ambient window
-(``'window'``) is an emitting rectangle :data:`WINDOW_GAP_M` in front of its wall, facing into the
+materials of ``room.materials`` (matt or glossy, grey or RGB: :func:`benchmark.textures.bsdf`).
+Each LED is a downward-facing disk at ``leds.height_m`` with the ceiling's (matt) reflectance and
+an area emitter; an ambient fixture (``room.ambient``, one light or a list) is another such disk;
+an ambient window is an emitting rectangle :data:`WINDOW_GAP_M` in front of its wall, facing into the
 room, with the walls' diffuse BSDF (dark, it is a piece of wall).  Every disk is present in every
 render (a dark LED is physically a piece of ceiling; with the ceiling's BSDF it is exactly that),
 so all renders of a scene share one geometry and one compiled kernel, and the layers add up.
