@@ -214,15 +214,22 @@ class Sensor:
         """:meth:`capture_raw` in numpy, float32 (the fallback without Dr.Jit's LLVM backend):
         the Poisson count by :func:`poisson_small` (inversion, then numpy's Poisson) below
         :data:`NORMAL_MIN_E`."""
-        s = self.spec
         lo, hi = L.min(), L.max()
         if not (lo >= 0 and np.isfinite(hi)):
             raise ValueError("radiance must be finite and non-negative")
-        mu = np.multiply(L, self.electron_map, dtype=np.float32)
+        e = self._electrons_numpy(L.reshape(-1), self.electron_map.reshape(-1), rng).reshape(self.shape)
+        e += self.dsnu_map
+        return self._bloom_quantise(e)
+
+    def _electrons_numpy(self, flat_L: np.ndarray, flat_emap: np.ndarray,
+                         rng: np.random.Generator) -> np.ndarray:
+        """Photo-electrons, dark current and read noise (no DSNU) of flat float32 pixels, numpy."""
+        s = self.spec
+        mu = np.multiply(flat_L, flat_emap, dtype=np.float32)
         dark_mu = s.dark_current_e_per_s * s.exposure_s
         if dark_mu > 0:
             mu += np.float32(dark_mu)
-        flat = mu.reshape(-1)
+        flat = mu
         e = poisson_small(flat, rng, NORMAL_MIN_E)          # 0 where μ >= NORMAL_MIN_E
         big = np.flatnonzero(flat >= NORMAL_MIN_E)
         r2 = np.float32(s.read_noise_e ** 2)
@@ -236,12 +243,77 @@ class Sensor:
                 z[big] = zb * np.sqrt(mb + r2)
                 e[big] = mb
             e += z
-        e = e.reshape(self.shape)
-        e += self.dsnu_map
+        return e
+
+    def _bloom_quantise(self, e: np.ndarray) -> np.ndarray:
+        """Charge (float32, (h, w), noise and DSNU in) → DN: blooming where it overflows, then
+        :meth:`_quantise`."""
+        s = self.spec
         if s.blooming and e.max() > s.full_well_e:
             e = bloom(e.astype(np.float64), s.full_well_e,
                       axis=0 if s.readout == "rows" else 1).astype(np.float32)
         return self._quantise(e)
+
+    # ------------------------------------------------------------------- windows of a frame
+    def capture_raw_windows(self, radiance: list[np.ndarray], origins: list[tuple[int, int]],
+                            rng: np.random.Generator) -> list[np.ndarray]:
+        """The raw DN of windows of a frame: ``radiance[j]`` (h, w) is the frame's radiance in the
+        window whose top-left pixel is ``origins[j]`` = (row, column).  For repeated exposures of
+        a few pixels (the centroid noise of each LED's blob) without the cost of a whole frame.
+
+        The windows take one key from ``rng``, as :meth:`capture_raw` does, and every pixel keeps
+        its fixed pattern (PRNU, DSNU) and, with the fused kernel, its own draws: the windows hold
+        exactly the pixels that :meth:`capture_raw` with the same generator gives there.  Blooming
+        stays inside a window (identical where the window holds the whole streak, which spreads at
+        most ``BLOOM_STEPS`` px).  The numpy chain draws the windows' noise afresh (the same
+        statistics, other draws than its whole frame would have).
+        """
+        H, W = self.shape
+        Ls, idx = [], []
+        for L, (y0, x0) in zip(radiance, origins):
+            L = np.asarray(L, dtype=np.float32)
+            h, w = L.shape
+            if not (0 <= y0 and 0 <= x0 and y0 + h <= H and x0 + w <= W):
+                raise ValueError(f"window {h}x{w} at row {y0}, column {x0} leaves the {H}x{W} frame")
+            Ls.append(L)
+            idx.append(((np.arange(y0, y0 + h) * W)[:, None] + np.arange(x0, x0 + w)[None, :]).ravel())
+        if not Ls:
+            return []
+        flat_L, pix = np.concatenate([L.ravel() for L in Ls]), np.concatenate(idx)
+        if not (flat_L.min() >= 0 and np.isfinite(flat_L.max())):
+            raise ValueError("radiance must be finite and non-negative")
+        emap, dsnu = self.electron_map.reshape(-1)[pix], self.dsnu_map.reshape(-1)[pix]
+        cuts = np.cumsum([L.size for L in Ls])[:-1]
+        if not sensor_kernel.available():
+            e = self._electrons_numpy(flat_L, emap, rng) + dsnu
+            return [self._bloom_quantise(q.reshape(L.shape)) for q, L in zip(np.split(e, cuts), Ls)]
+        s = self.spec
+        key = int(rng.integers(0, 1 << 63))
+        dn = sensor_kernel.expose(flat_L, emap, dsnu, key, s, self.max_dn, index=pix)
+        out = []
+        for j, (q, L, lo) in enumerate(zip(np.split(dn, cuts), Ls, np.r_[0, cuts])):
+            q = q.astype(np.uint16).reshape(L.shape)
+            if s.blooming and int(q.max()) >= self.saturation_dn - 1:
+                # as capture_raw: the lines holding a pixel at full well, from their charge
+                part = slice(lo, lo + L.size)
+                e = sensor_kernel.expose(L.reshape(-1), emap[part], dsnu[part], key, s, self.max_dn,
+                                         index=idx[j], electrons=True).reshape(L.shape)
+                axis = 0 if s.readout == "rows" else 1
+                lines = np.flatnonzero((q >= self.saturation_dn - 1).any(axis=axis))
+                b = self._quantise(bloom(e.astype(np.float64), s.full_well_e, axis).astype(np.float32))
+                if axis == 0:
+                    q[:, lines] = b[:, lines]
+                else:
+                    q[lines, :] = b[lines, :]
+            out.append(q)
+        return out
+
+    def capture_windows(self, radiance: list[np.ndarray], origins: list[tuple[int, int]],
+                        rng: np.random.Generator) -> list[np.ndarray]:
+        """:meth:`capture_raw_windows` through the ISP, window by window (as :meth:`capture`; a
+        Bayer mosaic keeps its phase only for windows at even rows and columns)."""
+        raws = self.capture_raw_windows(radiance, origins, rng)
+        return [self.isp(r) for r in raws] if needs_isp(self.spec) else raws
 
     def isp(self, raw: np.ndarray) -> np.ndarray:
         """Phone ISP on a raw frame: → (H, W) or (H, W, 3) uint16 (png16) or uint8 (jpeg)."""

@@ -412,16 +412,23 @@ def from_poselib(pose: "poselib.CameraPose", m: np.ndarray) -> tuple[np.ndarray,
 
 
 def refine_pose_pixels_numpy(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc: np.ndarray, C: np.ndarray,
-                             max_iter: int = 50) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """LM on the distorted-pixel reprojection error in numpy, with :meth:`Camera.pose_jacobian`."""
+                             max_iter: int = 50, whiten: np.ndarray | None = None
+                             ) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """LM on the distorted-pixel reprojection error in numpy, with :meth:`Camera.pose_jacobian`.
+
+    ``whiten`` (N, 2, 2): per point, a matrix L with Lᵀ L the inverse covariance of its pixel
+    error; the cost is then Σ |L (proj − uv)|², the maximum-likelihood one for Gaussian errors of
+    those covariances (and the returned RMS is in those units)."""
     R = np.asarray(R_wc, dtype=float).copy()
     C = np.asarray(C, dtype=float).copy()
+    Lw = None if whiten is None else np.asarray(whiten, dtype=float)
 
     def residual(R, C):
         Xc = world_to_camera(X, R, C)
         if np.any(Xc[:, 2] <= 1e-9):
             return None
-        return (camera.project_cam(Xc) - uv).ravel()
+        r = camera.project_cam(Xc) - uv
+        return (r if Lw is None else np.einsum("nij,nj->ni", Lw, r)).ravel()
 
     r = residual(R, C)
     if r is None:
@@ -430,7 +437,8 @@ def refine_pose_pixels_numpy(camera: Camera, X: np.ndarray, uv: np.ndarray, R_wc
     lam = 1e-4
     it = 0
     for it in range(1, max_iter + 1):
-        J = camera.pose_jacobian(X, R, C).reshape(-1, 6)
+        J = camera.pose_jacobian(X, R, C)
+        J = (J if Lw is None else np.einsum("nij,njk->nik", Lw, J)).reshape(-1, 6)
         H = J.T @ J
         g = J.T @ r
         D = np.diag(np.maximum(np.diag(H), 1e-12))

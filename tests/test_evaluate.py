@@ -7,6 +7,8 @@ explicit Rodrigues formula, so the check is independent of ``Camera.pose_jacobia
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -222,9 +224,13 @@ def test_crlb_matches_monte_carlo(case):
     bound = np.sqrt(np.trace(cov))
     mc = np.sqrt(np.mean(np.sum(e ** 2, axis=1)))
     assert bound == pytest.approx(ev.crlb_rmse_3d(cam, (R0, C0), X, sigma))
-    assert mc / bound == pytest.approx(1.0, abs=0.10), f"MC RMSE {mc * 1e3:.3f} mm vs CRLB {bound * 1e3:.3f} mm"
+    # Monte Carlo error at the bound: |e|² has mean tr B and variance 2 tr(B²), so the mean of T
+    # draws has relative s.e. sqrt(2 tr(B²) / T) / tr B and its root half that (1.1 % here); an
+    # axis's mean square has relative s.e. sqrt(2 / T), its RMS 1 / sqrt(2 T) (1.6 %)
+    se = math.sqrt(2 * np.trace(cov @ cov) / T) / np.trace(cov) / 2
+    assert abs(mc / bound - 1) <= 3 * se, f"MC RMSE {mc * 1e3:.3f} mm vs CRLB {bound * 1e3:.3f} mm (s.e. {se:.3%})"
     per_axis = np.sqrt(np.mean(e ** 2, axis=0) / np.diag(cov))
-    np.testing.assert_allclose(per_axis, 1.0, atol=0.10)
+    np.testing.assert_allclose(per_axis, 1.0, atol=3 / math.sqrt(2 * T))
 
 
 def test_crlb_includes_the_distortion_jacobian():

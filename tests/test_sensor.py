@@ -219,6 +219,31 @@ def test_capture_deterministic_and_independent_of_threads():
     assert np.array_equal(a, b) and not np.array_equal(a, sen.capture(L, rng(6)))
 
 
+def test_capture_windows_are_the_frames_pixels(kernel):
+    """Windows of a frame exposed alone: with the fused kernel exactly the pixels that the whole
+    frame's capture gives there (fixed patterns, draws, a bloom inside the window); with the numpy
+    chain other draws of the same statistics.  A window outside the frame is refused."""
+    sen = S.Sensor.from_spec(small_spec(blooming=True))
+    L = flat(sen, 300.0) * rng(1, "w").uniform(0.5, 1.5, sen.shape)
+    L[40:44, 50:60] *= 30                                 # saturated and blooming
+    full = sen.capture(L, rng(5))
+    wins = [(8, 40, 60, 40), (100, 5, 20, 40), (0, 0, 10, 192), (150, 180, 10, 12)]
+    crops = sen.capture_windows([L[y:y + h, x:x + w] for y, x, h, w in wins], [(y, x) for y, x, _, _ in wins],
+                                rng(5))
+    assert [c.shape for c in crops] == [(h, w) for _, _, h, w in wins]
+    if kernel == "jit":
+        for (y, x, h, w), c in zip(wins, crops):
+            assert np.array_equal(c, full[y:y + h, x:x + w])
+    else:
+        a = np.concatenate([c[4:].ravel() for c in crops[1:]]).astype(float)
+        b = np.concatenate([full[y + 4:y + h, x:x + w].ravel() for y, x, h, w in wins[1:]]).astype(float)
+        assert not np.array_equal(a, b)
+        assert abs(a.mean() - b.mean()) < 5 * b.std() / math.sqrt(a.size)
+        assert a.std() / b.std() == pytest.approx(1, abs=5 / math.sqrt(a.size))
+    with pytest.raises(ValueError, match="leaves"):
+        sen.capture_windows([L[:10, :10]], [(155, 0)], rng(5))
+
+
 def test_capture_rejects_bad_radiance(kernel):
     sen = S.Sensor.from_spec(small_spec())
     for bad in (np.nan, -1.0, np.inf):
