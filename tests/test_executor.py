@@ -85,7 +85,8 @@ def test_render_path_honours_the_per_worker_thread_count(monkeypatch):
     try:
         monkeypatch.setenv("OCCBENCH_DRJIT_THREADS", "1")
         files = pipeline.render_pose_frames(scene, frames[0].pose, frames)
-        assert dr.thread_count() == 1 and list(files) == [frames[0].image]
+        from benchmark.centroid_noise import part_name
+        assert dr.thread_count() == 1 and list(files) == [frames[0].image, part_name(frames[0].pose.pose_id)]
         monkeypatch.setenv("OCCBENCH_DRJIT_THREADS", "zero")
         with pytest.raises(ValueError, match="OCCBENCH_DRJIT_THREADS"):
             pipeline.render_pose_frames(scene, frames[0].pose, frames)

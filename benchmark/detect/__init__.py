@@ -53,7 +53,8 @@ from ..camera import Camera
 from ..errors import DetectError
 from ..geometry import LedMap
 from ..records import Detections
-from .background import background_noise, clip_level, diff_sigma, photo_background, prepare, to_gray
+from .background import (background_noise, clip_level, diff_sigma, photo_background, prepare, to_gray,
+                         use_levels)
 from .diskfit import DiskFit, fit_disk
 from .ids import check_decode_inputs, decoded_ids, frequencies, max_stripe_gap, oracle_ids
 from .measure import Measured, crop_blobs, measure_blobs, saturation_level
@@ -73,7 +74,8 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
            saturation_dn: float | None = None, mode: str | None = None,
            expected: dict[int, tuple[float, float]] | None = None, row_time_s: float | None = None,
            modulation=None, gate_px: float | None = None,
-           params: DetectParams = DEFAULT_PARAMS) -> Detections:
+           params: DetectParams = DEFAULT_PARAMS, levels: dict | None = None,
+           levels_out: dict | None = None, gradients: list | None = None) -> Detections:
     """LED blobs in one image → :class:`Detections` (see the module docstring).
 
     ``image_dn``: (H, W) or (H, W, 3) in DN (raw, PNG or JPEG values).  ``black_level``: DN of no
@@ -86,11 +88,18 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
     given, else ``decoded`` (as ``occbench detect`` does).  ``row_time_s``: time between lines
     (default ``camera.row_time_s``).  ``gate_px``: oracle gating radius (default: the blob's radius
     + 2 px, at least 3 px, at most half the distance between expected centres).  ``params``: the
-    tuning constants.
+    tuning constants.  ``levels_out``: a dict that receives a raw frame's ``background``,
+    ``sigma`` and ``peak`` (DN above black) and the stripe ``axis`` that blobs without their own
+    take; ``levels``: such a dict, used instead of what this image shows (a raw frame's crop then
+    gives the centroids that its whole frame gives: :mod:`benchmark.centroid_noise`).
+    ``gradients``: a list that receives, per detection, ``(origin (x0, y0), d(u, v)/dI)``: the
+    centroid's first-order derivative by each grey pixel of its crop (the linearised centroid
+    noise of :mod:`benchmark.centroid_noise`).
     """
     return _run(image_dn, camera, leds, black_level=black_level, saturation_dn=saturation_dn,
                    mode=mode, expected=expected, row_time_s=row_time_s, modulation=modulation,
-                   gate_px=gate_px, params=params, fast=True)
+                   gate_px=gate_px, params=params, fast=True, levels=levels, levels_out=levels_out,
+                gradients=gradients)
 
 
 def detect_reference(image_dn: np.ndarray, camera: Camera, leds: LedMap, **kw) -> Detections:
@@ -102,19 +111,28 @@ def detect_reference(image_dn: np.ndarray, camera: Camera, leds: LedMap, **kw) -
 
 def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=None,
             expected=None, row_time_s=None, modulation=None, gate_px=None,
-            params: DetectParams = DEFAULT_PARAMS, fast=True) -> Detections:
+            params: DetectParams = DEFAULT_PARAMS, fast=True, levels=None, levels_out=None,
+            gradients=None) -> Detections:
     mode = _mode(mode, expected)
     row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
     if mode == "decoded":
         check_decode_inputs(row_time, leds, modulation)
     aspect = camera.fy / camera.fx
     fr = prepare(image_dn, black_level, saturation_dn, fast, params, aspect)
+    if levels is not None and not fr.photo:          # a crop, detected as its whole frame is
+        use_levels(fr, levels, params)
+    if levels_out is not None and not fr.photo:
+        levels_out.update(background=fr.bg, sigma=fr.sigma_px, peak=fr.peak)
     if fr.empty:
         return Detections.empty()
     crops = crop_blobs(fr, find_blobs(fr, aspect, max_stripe_gap(leds, row_time), params))
     if not crops:
         return Detections.empty()
-    found = measure_blobs(fr, crops, saturation_level(fr, crops, params), aspect, fast, params)
+    found = measure_blobs(fr, crops, saturation_level(fr, crops, params), aspect, fast, params,
+                          axis=None if levels is None else levels.get("axis"), axis_out=levels_out,
+                          gradient=gradients is not None)
+    if gradients is not None:
+        gradients.extend((m.origin, m.grad) for m in found)
     if mode == "oracle":
         return _detections(found, *oracle_ids(found, expected, gate_px), None)
     ids, conf, fhz = decoded_ids(found, leds, row_time, modulation)

@@ -399,6 +399,14 @@ def prepare(image_dn: np.ndarray, black_level: float, saturation_dn: float | Non
     return fr
 
 
+def use_levels(fr: Frame, levels: dict, params: DetectParams) -> None:
+    """A raw frame's background, noise and peak (DN above black) set to ``levels``' (another
+    image's: a crop then segments as its whole frame does), and its threshold from them."""
+    fr.bg, fr.sigma_px, fr.peak = float(levels["background"]), float(levels["sigma"]), float(levels["peak"])
+    _threshold(fr, params)
+    fr.peak_min = fr.bg + params.peak_factor * (fr.thr - fr.bg)
+
+
 def _regions_frame(raw: np.ndarray, black_level: float) -> Frame:
     # the big mono frame stays as it is; grey values (float32, black subtracted) are made only
     # for the samples and regions that need them
@@ -429,4 +437,8 @@ def _raw_levels(fr: Frame, params: DetectParams) -> None:
         fr.seg = fr.img
         fr.peak = float(fr.img.max()) if fr.img.size else 0.0
     fr.sigma_px = sigma
-    fr.thr = fr.bg + max(params.k_sigma * sigma, params.rel_threshold * (fr.peak - fr.bg))
+    _threshold(fr, params)
+
+
+def _threshold(fr: Frame, params: DetectParams) -> None:
+    fr.thr = fr.bg + max(params.k_sigma * fr.sigma_px, params.rel_threshold * (fr.peak - fr.bg))

@@ -323,3 +323,72 @@ def line_weights(chord: np.ndarray) -> np.ndarray:
     c = np.asarray(chord, dtype=float)
     top = float(c.max()) if c.size else 0.0
     return np.where((c >= 1.0) & (c >= top / 3.0), c, 0.0)
+
+
+# ---------------------------------------------------------------- the fit's linear sensitivity
+def fit_gradient(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, fit: DiskFit,
+                 aspect: float, band_mask: np.ndarray | None = None,
+                 offsets: bool = False) -> np.ndarray:
+    """d(u, v)/dI of a converged :func:`fit_disk` (2, h, w): how its centre moves per DN of each
+    bbox pixel (0 outside the fitted pixels and on clipped ones).
+
+    The implicit function theorem on the least-squares optimum, Gauss–Newton form: with J the
+    model's Jacobian d r/d p at the fit and A = d r/d v (the residuals are affine in the pixel
+    values v for fixed p: each line's gain, and base, is their least-squares fit, so A is the
+    identity minus each line's projection onto its coverage, and base), dp/dv = −(JᵀJ)⁻¹ JᵀA.
+    A is symmetric, so JᵀA = (AJ)ᵀ.  The second-order terms (the residuals times the model's
+    curvature) are dropped: small where the model fits (tests/test_centroid_noise.py holds the
+    result to a Monte Carlo over exposures)."""
+    model = _DiskModel(I, sat, sat_level, axis, aspect, band_mask, offsets)
+    p = [fit.u, fit.v, math.log(max(fit.a, 1e-9)), math.log(max(fit.b, 1e-9)), fit.phi]
+    if model.has_sat:       # the clipped lines' shared gain: at its optimum, as the fit left it
+        p.append(_saturated_gain(model, np.array(p)))
+    p = np.asarray(p, dtype=float)
+    model.resid(p)
+    J = model.jac(p)[: model.n_pix]                      # (the prior's row does not see the pixels)
+    cov = coverage_rows(p[None, :], model.xs, model.ys)[0]
+    AJ = _project_out_lines(model, p, cov, J)
+    H = J.T @ J
+    G = -np.linalg.solve(H + 1e-12 * np.trace(H) * np.eye(len(p)), AJ.T)[:2] / model.scale
+    out = np.zeros((2,) + I.shape)
+    out[:, model.ys.astype(int), model.xs.astype(int)] = G
+    return out
+
+
+def _saturated_gain(model: _DiskModel, p5: np.ndarray) -> float:
+    """log G of the clipped lines that minimises the residuals at ellipse ``p5`` (a 1-D search)."""
+    from scipy.optimize import minimize_scalar
+    f = lambda lg: float(np.sum(model.resid(np.r_[p5, lg]) ** 2))      # noqa: E731
+    x0 = math.log(1.5 * model.satl)
+    return float(minimize_scalar(f, bracket=(x0 - 0.5, x0 + 0.5)).x)
+
+
+def _project_out_lines(model: _DiskModel, p: np.ndarray, cov: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """A W for the columns of W (n_pix, k): each unclipped line's least-squares part (its
+    coverage, and base) taken out of the unclipped pixels, the clipped pixels zero; the lines of
+    a clipped blob's shared gain keep their pixels (their gain is a parameter)."""
+    unsat, line, n_lines = model.unsat, model.line, model.n_lines
+    W = np.where(unsat[:, None], W, 0.0)
+    cu = np.where(unsat, cov, 0.0)
+    g, _ = model._gains(p[None, :], cu[None, :], line, *[
+        np.bincount(line, weights=x, minlength=n_lines)[None, :]
+        for x in (model.v_unsat * cov, cu * cov)])
+    free = (g[0] > 0) & ~(model.sat_line if model.has_sat else np.zeros(n_lines, bool))
+    bases = [cu, unsat.astype(float)] if model.offsets else [cu]
+    X = np.stack(bases, axis=-1)                                       # (n_pix, m)
+    XtX = np.zeros((n_lines, len(bases), len(bases)))
+    XtW = np.zeros((n_lines, len(bases), W.shape[1]))
+    for a in range(len(bases)):
+        for b in range(len(bases)):
+            XtX[:, a, b] = np.bincount(line, weights=X[:, a] * X[:, b], minlength=n_lines)
+        for k in range(W.shape[1]):
+            XtW[:, a, k] = np.bincount(line, weights=X[:, a] * W[:, k], minlength=n_lines)
+    ok = free & (np.abs(np.linalg.det(XtX)) > 1e-12)
+    coef = np.zeros_like(XtW)
+    coef[ok] = np.linalg.solve(XtX[ok], XtW[ok])
+    out = W - np.einsum("nm,nmk->nk", X, coef[line])
+    if model.offsets and model.has_sat:     # a clipped line's base is still its pixels' fit
+        n1 = np.maximum(XtX[:, -1, -1], 1e-30)
+        mean = np.where(model.sat_line[:, None], XtW[:, -1, :] / n1[:, None], 0.0)
+        out -= np.where(unsat[:, None], mean[line], 0.0)
+    return out

@@ -27,7 +27,7 @@ import numpy as np
 
 from .background import Frame, clip_level
 from .diskfit import (DiskFit, coverage, disk_mask, edge_distance, ellipse_init, filled_hull,
-                      fit_disk, halo_profile, line_weights, per_line)
+                      fit_disk, fit_gradient, halo_profile, line_weights, per_line)
 from .params import DetectParams
 from .segment import Blob
 
@@ -55,6 +55,7 @@ class BlobImage:
     region: np.ndarray         # the lit pixels' filled convex hull
     axis: int | None           # its own stripe axis, if it can tell
     anisotropy: float
+    ring_background: bool = False   # the local background is the median of its surroundings
 
 
 @dataclass
@@ -70,6 +71,9 @@ class Measured:
     axis: int
     striped: bool
     radius: float
+    #: (with ``gradient``) d(u, v)/d(grey DN) of each crop pixel (2, h, w), the crop's origin
+    grad: np.ndarray | None = None
+    origin: tuple[int, int] = (0, 0)
 
 
 def crop_blobs(fr: Frame, blobs: list[Blob]) -> list[Crop]:
@@ -117,15 +121,16 @@ def prepare_blob(fr: Frame, c: Crop) -> BlobImage:
         box = (slice(c.y0, c.y0 + c.sub.shape[0]), slice(c.x0, c.x0 + c.sub.shape[1]))
         base, above = float(np.median(fr.bgmap[box])), float(np.median(fr.thr_map[box]))
     local_bg = float(np.median(c.sub[ring])) if ring.sum() >= 8 else base
+    from_ring = ring.sum() >= 8
     if not np.isfinite(local_bg) or local_bg > base + above:
-        local_bg = base
+        local_bg, from_ring = base, False
     I = c.sub - local_bg
     sat = ((c.sub + fr.black >= fr.saturation_dn - 0.5) if fr.saturation_dn is not None
            else np.zeros(c.sub.shape, bool))
     sat = sat & c.dil
     region = filled_hull(c.m).astype(bool)
     ax, an = stripe_axis(I, region, fr.sigma_px, fr.peak - fr.bg)
-    return BlobImage(c, I, sat, region, ax, an)
+    return BlobImage(c, I, sat, region, ax, an, bool(from_ring))
 
 
 def stripe_axis(I: np.ndarray, region: np.ndarray, sigma: float, peak: float) -> tuple[int | None, float]:
@@ -159,8 +164,9 @@ def common_axis(blobs: list[BlobImage]) -> int:
 
 # -------------------------------------------------------------------------------- one blob
 def measure_blob(b: BlobImage, axis: int, photo: bool, sat_level: float, aspect: float,
-                 fast: bool, params: DetectParams) -> Measured:
-    """A blob's centroid, size, flux and line profile (see the module docstring)."""
+                 fast: bool, params: DetectParams, gradient: bool = False) -> Measured:
+    """A blob's centroid, size, flux and line profile (see the module docstring); with
+    ``gradient``, also the centroid's derivative by each pixel (:func:`centroid_gradient`)."""
     c, I, sat = b.crop, b.I, b.sat
     flux = float(I[c.dil].sum())
     um, vm = _weighted_centroid(I, c.m, c.dil)
@@ -182,8 +188,42 @@ def measure_blob(b: BlobImage, axis: int, photo: bool, sat_level: float, aspect:
         u, v = um, vm
         area = math.pi * fit.a * fit.b if fit.ok else c.area
         radius = math.sqrt(area / math.pi)
+    grad = None
+    if gradient:
+        fitted = striped or (edge and fit.ok)
+        grad = centroid_gradient(b, fit if fitted else None, sat_level, axis, aspect, band,
+                                 params.edge_bands[-1] if edge else None)
     return Measured(u + c.x0, v + c.y0, float(area), flux, bool(sat.any()),
-                    prof if striped else None, dec_w, axis, striped, radius)
+                    prof if striped else None, dec_w, axis, striped, radius, grad, (c.x0, c.y0))
+
+
+def centroid_gradient(b: BlobImage, fit: DiskFit | None, sat_level: float, axis: int,
+                      aspect: float, band, edge_width: float | None) -> np.ndarray:
+    """d(u, v)/d(grey DN) of each crop pixel (2, h, w), to first order: the disk fit's
+    (:func:`~benchmark.detect.diskfit.fit_gradient`; an edge fit's last band), or the weighted
+    centroid's ((x − u) / flux over the dilated blob); and through the local background, the
+    median of the surroundings, which every pixel of the blob has subtracted (the median of n
+    pixels varies as a mean of 2n / π: its derivative taken as √(π/2) / n per pixel, so that the
+    variance comes out right for pixels of equal noise)."""
+    c, I = b.crop, b.I
+    if fit is not None:
+        if edge_width is not None:      # the last band of _fit_edge
+            eb = np.abs(edge_distance(I.shape, (fit.u, fit.v, fit.a, fit.b, fit.phi))) <= edge_width
+            band = eb if band is None else (eb & band)
+        G = fit_gradient(I, b.sat, sat_level, axis, fit, aspect, band, offsets=edge_width is not None)
+    else:
+        w = np.where(c.dil, I, 0.0)
+        tot = float(w.sum())
+        G = np.zeros((2,) + I.shape)
+        if tot > 0:
+            yy, xx = np.mgrid[0:I.shape[0], 0:I.shape[1]]
+            u, v = (w * xx).sum() / tot, (w * yy).sum() / tot
+            G[0] = np.where(c.dil, (xx - u) / tot, 0.0)
+            G[1] = np.where(c.dil, (yy - v) / tot, 0.0)
+    if b.ring_background:
+        ring = ~c.dil
+        G -= G.sum(axis=(1, 2))[:, None, None] * (math.sqrt(math.pi / 2) / ring.sum()) * ring
+    return G
 
 
 def _weighted_centroid(I: np.ndarray, m: np.ndarray, dil: np.ndarray) -> tuple[float, float]:
@@ -282,10 +322,13 @@ def _line_profile(I, sat, fit: DiskFit, axis: int, edge: bool, pieces: int, para
 
 
 def measure_blobs(fr: Frame, crops: list[Crop], sat_level: float, aspect: float, fast: bool,
-                  params: DetectParams) -> list[Measured]:
+                  params: DetectParams, axis: int | None = None,
+                  axis_out: dict | None = None, gradient: bool = False) -> list[Measured]:
     """Every blob's measurement, the stripe axis of those that cannot tell their own taken from
-    the others."""
+    the others (or ``axis``: a crop's, its whole frame's; ``axis_out["axis"]`` receives it)."""
     prepared = [prepare_blob(fr, c) for c in crops]
-    consensus = common_axis(prepared)
+    consensus = common_axis(prepared) if axis is None else axis
+    if axis_out is not None:
+        axis_out["axis"] = consensus
     return [measure_blob(b, consensus if b.axis is None else b.axis, fr.photo, sat_level, aspect,
-                         fast, params) for b in prepared]
+                         fast, params, gradient) for b in prepared]
