@@ -308,6 +308,38 @@ class Sensor:
             out.append(q)
         return out
 
+    def mean_windows(self, radiance: list[np.ndarray], origins: list[tuple[int, int]]
+                     ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(mean raw DN, its variance in DN²) of each window's pixels over the noise draws: the
+        noise-free exposure (charge μ = L·electron map + dark current + DSNU, blooming and the
+        full-well clip applied to μ, the gain and black level without rounding) and the
+        variance of one exposure there: gain² (μ − DSNU + read noise²) + 1/12 (the rounding),
+        zero where the pixel is clipped (a clipped pixel reads the same in every exposure).
+        The linearised centroid noise of :mod:`benchmark.centroid_noise` is built on these."""
+        s = self.spec
+        H, W = self.shape
+        k = np.float32(s.gain_dn_per_e)
+        dark = np.float32(s.dark_current_e_per_s * s.exposure_s)
+        out = []
+        for L, (y0, x0) in zip(radiance, origins):
+            L = np.asarray(L, dtype=np.float32)
+            h, w = L.shape
+            if not (0 <= y0 and 0 <= x0 and y0 + h <= H and x0 + w <= W):
+                raise ValueError(f"window {h}x{w} at row {y0}, column {x0} leaves the {H}x{W} frame")
+            box = (slice(y0, y0 + h), slice(x0, x0 + w))
+            shot = L * self.electron_map[box] + dark
+            e = shot + self.dsnu_map[box]
+            if s.blooming and e.max() > s.full_well_e:
+                e = bloom(e.astype(np.float64), s.full_well_e,
+                          axis=0 if s.readout == "rows" else 1).astype(np.float32)
+            clipped = e >= s.full_well_e
+            dn = np.minimum(e, np.float32(s.full_well_e)) * k + np.float32(s.black_level_dn)
+            clipped |= dn >= self.max_dn
+            dn = np.clip(dn, 0, self.max_dn)
+            var = k * k * (np.maximum(shot, 0) + np.float32(s.read_noise_e ** 2)) + np.float32(1 / 12)
+            out.append((dn, np.where(clipped, 0.0, var)))
+        return out
+
     def capture_windows(self, radiance: list[np.ndarray], origins: list[tuple[int, int]],
                         rng: np.random.Generator) -> list[np.ndarray]:
         """:meth:`capture_raw_windows` through the ISP, window by window (as :meth:`capture`; a
