@@ -18,7 +18,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
@@ -63,21 +63,26 @@ def producer() -> dict:
         from importlib.metadata import PackageNotFoundError, version
 
         from . import sensor_kernel
-        here = Path(__file__).resolve().parent
-        h = hashlib.sha256()
-        for name in PRODUCER_MODULES:
-            q = here / name
-            for f in sorted(q.rglob("*.py")) if q.is_dir() else [q.with_suffix(".py")]:
-                h.update(f.relative_to(here).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
         libs = {}
         for lib in PRODUCER_LIBRARIES:
             try:
                 libs[lib] = version(lib)
             except PackageNotFoundError:
                 libs[lib] = None
-        _producer = {"occbench": package_version(), "code_sha256": h.hexdigest(), "libraries": libs,
+        _producer = {"occbench": package_version(), "code_sha256": code_sha256(PRODUCER_MODULES), "libraries": libs,
                      "noise": "drjit-llvm" if sensor_kernel.available() else "numpy"}
     return dict(_producer)
+
+
+def code_sha256(modules: Sequence[str]) -> str:
+    """A sha256 of the source of ``modules`` (of :mod:`benchmark`; a package: all its files)."""
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for name in modules:
+        q = here / name
+        for f in sorted(q.rglob("*.py")) if q.is_dir() else [q.with_suffix(".py")]:
+            h.update(f.relative_to(here).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def producer_change(old: Any, new: dict) -> str:
@@ -316,6 +321,11 @@ class DatasetWriter:
         self.manifest["files"][rel] = {"sha256": str(entry["sha256"]), "bytes": int(entry["bytes"])}
         if self._journal_fd is not None:
             os.write(self._journal_fd, json.dumps({"file": rel, **self.manifest["files"][rel]}).encode() + b"\n")
+
+    def forget(self, prefix: str) -> None:
+        """Drop the records of the files whose names start with ``prefix`` (work files)."""
+        for k in [k for k in self.manifest["files"] if k.startswith(prefix)]:
+            del self.manifest["files"][k]
 
     def write_table(self, rel: str, df: pd.DataFrame) -> str:
         return self.write(rel, csv_bytes(df))

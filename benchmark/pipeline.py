@@ -134,7 +134,7 @@ class StageTimes:
     composition, sensor noise, encoding, writing (what ``python -m benchmarks render`` prints).
     Frames of a pose add to it from several threads and the writer from its own: thread-safe."""
 
-    STAGES = ("compose_s", "noise_s", "encode_s", "write_s")
+    STAGES = ("compose_s", "noise_s", "encode_s", "centroid_noise_s", "write_s")
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
@@ -159,8 +159,10 @@ render_times = StageTimes()
 
 
 def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
-                       keep_layers: bool = False) -> dict[str, bytes]:
-    """One task: render a pose's layers, compose and expose each of its frames. Returns files."""
+                       keep_layers: bool = False, measure: bool = True) -> dict[str, bytes]:
+    """One task: render a pose's layers, compose and expose each of its frames, and measure
+    their blobs' centroid noise (:mod:`.centroid_noise`). Returns files."""
+    from . import centroid_noise
     from .render import exr_bytes, render_pose, setup_variant
 
     setup_variant(scene.render.variant)
@@ -171,27 +173,32 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
     sensor = Sensor.from_spec(scene.camera, scene.render.scale)
     sensor.electron_map, sensor.dsnu_map                 # the fixed maps, once, before the threads
 
-    def frame(fr: FramePlan) -> bytes:
+    def frame(fr: FramePlan) -> tuple[bytes, list[dict]]:
         # A frame's randomness is its own generator (seeded by its id): threads keep the bytes.
         g = rng(scene.seed, "frame", fr.frame_id)
         t0 = time.perf_counter()
         radiance = compose(layers, list(fr.active), scene, fr.frame_id, g)
         t1 = time.perf_counter()
         dn = sensor.capture(radiance, g)
-        del radiance
         t2 = time.perf_counter()
         data = encode(dn, scene.camera.sensor)
-        render_times.add(compose_s=t1 - t0, noise_s=t2 - t1, encode_s=time.perf_counter() - t2)
-        return data
+        t3 = time.perf_counter()
+        noise = centroid_noise.measure_frame(scene, sensor, fr, radiance, dn, data) if measure else []
+        render_times.add(compose_s=t1 - t0, noise_s=t2 - t1, encode_s=t3 - t2,
+                         centroid_noise_s=time.perf_counter() - t3)
+        return data, noise
 
     # numpy, cv2, the noise kernel (Dr.Jit) and the PNG deflate (ISA-L) release the GIL: the
     # frames of a pose run in threads
     n = max(1, min(len(frames), cores()))
     if n == 1:
-        out = {fr.image: frame(fr) for fr in frames}
+        done = [frame(fr) for fr in frames]
     else:
         with ThreadPoolExecutor(n) as pool:
-            out = dict(zip([fr.image for fr in frames], pool.map(frame, frames)))
+            done = list(pool.map(frame, frames))
+    out = {fr.image: data for fr, (data, _) in zip(frames, done)}
+    if measure:
+        out.update(centroid_noise.pose_part(pose.pose_id, [r for _, rows in done for r in rows]))
     if keep_layers:
         base = f"layers/pose_{pose.pose_id:04d}"
         out[f"{base}/ambient.exr"] = exr_bytes(layers.ambient)
@@ -203,7 +210,11 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
 def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_layers: bool = False,
                    progress: bool = True, executor: str = "local", workers: int | None = None,
                    scheduler: str | None = None, max_poses: int | None = None) -> Path:
-    """Render ``scene`` into the dataset folder ``out``; a rerun does only what is missing."""
+    """Render ``scene`` into the dataset folder ``out``; a rerun does only what is missing (a
+    dataset made before ``truth/centroid_noise.csv`` existed gets it: its poses are rendered
+    again for their radiance, their image files kept)."""
+    from .centroid_noise import NoiseTable
+
     out = Path(out)
     frames = plan(scene)
     sparse = sparse_poses(scene, frames)
@@ -218,9 +229,10 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
     for fr in frames:
         by_pose.setdefault(fr.pose.pose_id, []).append(fr)
     pose_ids = sorted(by_pose)[: max_poses] if max_poses else sorted(by_pose)
+    noise = NoiseTable(writer, by_pose)
 
     def expected(pid: int) -> list[str]:
-        names = [fr.image for fr in by_pose[pid]]
+        names = [fr.image for fr in by_pose[pid]] + noise.pending(pid)
         if keep_layers:
             names.append(f"layers/pose_{pid:04d}/ambient.exr")
         return names
@@ -257,6 +269,7 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
 
     all_frames = [fr for pid in pose_ids for fr in by_pose[pid]]
     write_tables(writer, scene, all_frames)
+    noise.finish(pose_ids)
     writer.commit("complete", poses=len(pose_ids))   # `occbench render DATASET` repairs as many
     return out
 
@@ -446,12 +459,12 @@ def score(ds: Dataset, est: pd.DataFrame, dets: pd.DataFrame | None = None, *,
     (:func:`benchmark.scoring.score_frames`, :func:`~benchmark.scoring.metrics`).
 
     With ``dets`` (the detections the solvers were given), each frame also gets its Cramér–Rao
-    bound: for its own geometry (the LEDs detected with an id) and the centroid noise measured
-    over the frames with the same LED count.
+    bound (:func:`benchmark.bound.frame_bound`): for its own geometry (the LEDs detected with an
+    id) and each blob's centroid noise measured by exposing the frame again and again.
 
     ``against``: score against where the phone was (``rendered``) or against the marked points an
     experiment records (``marked``, ``truth/placement.csv``; the rendered pose where it has none)."""
-    gt_pose, led_pixels = ds.truth()
+    gt_pose, _ = ds.truth()
     gt = gt_pose
     if against == "marked" and ds.placement() is not None:
         gt = gt.drop(columns=["x_m", "y_m", "z_m"]).merge(ds.placement(), on="frame_id")
@@ -459,13 +472,18 @@ def score(ds: Dataset, est: pd.DataFrame, dets: pd.DataFrame | None = None, *,
     frames = ds.frames.merge(truth, on="frame_id")
     per_frame = est.merge(frames, on="frame_id")
     if dets is not None:
-        sigma = scoring.centroid_sigma_by(dets, led_pixels, ds.frames)
-        # (the world as it is: the true camera and map, which a clean dataset tells the solvers too)
-        crlb = scoring.frame_crlb(ds.truth_camera(), gt_pose, dets, ds.truth_leds(),
-                                  ds.frames.set_index("frame_id").led_count.map(sigma))
-        per_frame = per_frame.merge(crlb, on="frame_id", how="left")
+        # each blob's centroid noise measured by repeated exposures (truth/centroid_noise.csv)
+        from .bound import frame_bound
+        per_frame = per_frame.merge(frame_bound(ds, dets), on="frame_id", how="left")
     scored = scoring.score_frames(per_frame, fail_threshold_m)
     return scored, scoring.metrics(scored)
+
+
+def noise_source(scored: pd.DataFrame) -> str:
+    """Which centroid noise the scored frames' bound used, in words (for meta.json and the report)."""
+    from .bound import SIGMA_SOURCES
+    got = sorted(set(scored["sigma_source"].dropna())) if "sigma_source" in scored else []
+    return "; ".join(SIGMA_SOURCES.get(k, k) for k in got) or "none (no bound)"
 
 
 def evaluate(dataset: str | Path | Dataset, solvers: Sequence[Any] | None = None, *,
@@ -540,7 +558,8 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
         meta = {"dataset_sha256": ds.sha256, "package_version": ds.manifest.get("package_version"),
                 "scene": ds.scene.name, "mode": mode, "fail_threshold_m": threshold,
                 **({"scored_against": "marked points"} if against == "marked" else {}),
-                "solvers": [s if isinstance(s, str) else s.name for s in specs]}
+                "solvers": [s if isinstance(s, str) else s.name for s in specs],
+                "bound_noise": noise_source(scored)}
         stage("score_s")
         report.write_scene_report(scored, table, ds.scene.name, tmp, room_size_m=ds.scene.room.size_m,
                                   fail_threshold_m=threshold)
@@ -595,6 +614,7 @@ def score_estimates(dataset: str | Path, estimates: str | Path, out: str | Path,
                                   fail_threshold_m=threshold)
         meta = {"dataset_sha256": ds.sha256, "package_version": ds.manifest.get("package_version"),
                 "scene": ds.scene.name, "mode": mode, "fail_threshold_m": threshold,
-                "solvers": [str(est.solver.iloc[0])], "estimates_sha256": sha256_file(Path(estimates))}
+                "solvers": [str(est.solver.iloc[0])], "estimates_sha256": sha256_file(Path(estimates)),
+                "bound_noise": noise_source(scored)}
         atomic_write(tmp / outdir.MARKER, json.dumps(meta, indent=1, sort_keys=True) + "\n")
     return table

@@ -1,0 +1,434 @@
+"""Each blob's centroid noise, measured where it arises: the same frame exposed again and again.
+
+The sensor's noise is applied after the linear radiance layers are composed, so a frame can be
+exposed again with other noise draws at the cost of its noise alone.  For every frame the render
+exposes the frame's own radiance again (below: how many times, and what else), each exposure
+seeded by ``rng(scene seed, "centroid_noise", frame id, k)``, and detects each LED in each exposure with the
+dataset's own detector (:func:`benchmark.detect.detect`, oracle ids, the detector settings of
+``occbench evaluate``).  What stays fixed is what one camera taking one frame keeps fixed: the
+radiance (the frame's rolling-shutter stripe phase included) and the sensor's fixed patterns
+(PRNU, DSNU), which are therefore part of a blob's bias, not of its noise.
+
+Only windows around each visible LED are exposed and detected (:meth:`Sensor.capture_windows`
+gives those pixels exactly as a whole exposure would), and each window is detected with the frame's
+own background, noise and threshold level (``detect(levels=...)``): with the fused noise kernel
+the centroid of a window is the centroid that the whole frame's detection finds for the same pixels
+(``tests/test_centroid_noise.py``).  An 8-bit photo (JPEG, gamma) is detected window by window as
+a small photo, its background mapped from the window: close to, not identical with, the whole
+photo's detection.
+
+How: a first-order model, checked and completed by a few exposures
+-------------------------------------------------------------------
+Exposing every frame K = 200 times (what a σ good to 1/sqrt(2 (K − 1)) = 5 % takes by sampling
+alone) cost 9× (ci-small) to 16× (paper-sim) the render's CPU, 80 % of it in the disk fit.  So a
+raw frame's noise (:func:`linearised`) is measured in two parts:
+
+1. **The first-order model** (:meth:`FrameNoise.linear`): the window's noise-free exposure
+   (:meth:`Sensor.mean_windows`: the mean DN and each pixel's variance — shot noise, read noise,
+   rounding; none where clipped) is detected once, with each centroid's derivative G by each
+   pixel (``detect(gradients=...)``: the disk fit's by the implicit function theorem, the weighted
+   centroid's, the local background's).  The pixels' noise is independent, so the centroid's
+   covariance to first order is ``cov_lin = G diag(var) Gᵀ`` — exactly, with no sampling error —
+   and the noise-free centroid is the mean to first order.  (tests: for a fifth of the sensor's
+   noise the detector's centroid moves by G ε to 1 %.)
+2. **The rest, by exposures** (:func:`control_stats`).  At the sensor's real noise the detector is
+   not quite linear (a pixel crossing the threshold changes the blob's box, hence the pixels it
+   fits): the model alone comes out some 7 % low in σ on ci-small (up to 25 % on a blob).  So
+   :data:`CONTROL_EXPOSURES` exposures are detected as before and each compared with the model's
+   prediction G ε_k for the same pixels: ``cov = cov_lin + cov(centroids) − cov(predictions)`` and
+   the bias from the mean of ``centroid − prediction``.  That is an unbiased estimate of the
+   detector's full covariance (the prediction is a control variate of known covariance) whose
+   error is that of the nonlinear part alone: 16 exposures measure σ to some 3–7 % (ci-small,
+   against 200 plain exposures: tests/test_centroid_noise.py), which plain sampling would need
+   100–250 exposures for.
+
+An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive: such
+a frame is measured over :data:`EXPOSURES` plain exposures (none of the default scenes has one).
+``OCCBENCH_CENTROID_EXPOSURES`` sets the number of exposures of either method (the dataset's
+manifest records it in ``meta.centroid_noise``, with a hash of this code: the table is its own
+product, so that a dataset rendered before it existed, or by other code of it, is completed by a
+rerun of ``occbench render`` without its images being rendered afresh).
+
+Each LED's row has its centroid covariance (``sigma_u_px, sigma_v_px, rho``), its bias, the mean
+centroid minus the projected centre of ``truth/led_pixels.csv`` (``bias_u_px, bias_v_px``), and
+the exposures in which it was detected (``n_exposures``).  LEDs switched on but not visible, or
+detected in fewer than :data:`MIN_DETECTED` of the exposures, get a row with NaN statistics: every
+frame has rows, which is how a resumed render knows what is done.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from .camera import Camera
+from .geometry import Pose, led_map, visible
+from .occluders import occluded
+from .scene import Scene
+from .seeds import rng
+
+#: plain exposures per frame (an ISP's output): a σ is then good to 1/sqrt(2 (K − 1)), 5 %
+EXPOSURES = 200
+#: exposures beside the first-order model (:func:`control_stats`)
+CONTROL_EXPOSURES = 16
+ENV = "OCCBENCH_CENTROID_EXPOSURES"
+#: a blob detected in fewer of the exposures than this fraction has no statistics (NaN)
+MIN_DETECTED = 0.5
+#: window margin around the LED's projected disk: px, and a fraction of its radius
+MARGIN_PX, MARGIN_REL = 8, 0.5
+TABLE = "truth/centroid_noise.csv"
+#: a pose's rows while the render runs (dot-prefixed: work in progress, not a dataset file; merged
+#: into TABLE and removed at the end)
+PART = "truth/.centroid_noise_{}_pose_{:04d}.csv"
+COLUMNS = ["frame_id", "led_id", "sigma_u_px", "sigma_v_px", "rho", "bias_u_px", "bias_v_px",
+           "n_exposures"]
+TYPES = {"frame_id": "int", "led_id": "int", "n_exposures": "int"}
+
+
+def exposure_count() -> int | None:
+    """Exposures per frame where ``OCCBENCH_CENTROID_EXPOSURES`` is set (an integer >= 3; the
+    dataset's producer records it, so that no dataset mixes two), else None: linearised where
+    the output allows (:func:`uses_exposures`)."""
+    raw = os.environ.get(ENV, "").strip()
+    if not raw:
+        return None
+    if not raw.isdigit() or int(raw) < 3:
+        from .errors import UsageError
+        raise UsageError(f"{ENV}={raw!r}: must be an integer of at least 3 (exposures per frame)")
+    return int(raw)
+
+
+# ------------------------------------------------------------------------------------ windows
+def windows(camera: Camera, pose: Pose, leds, ids: Sequence[int], spec) -> list[tuple[int, int, int, int]]:
+    """(y0, y1, x0, x1) per LED id: its projected disk, a margin, the blooming reach along the
+    readout, aligned to the ISP's blocks (2 px for a Bayer mosaic, 16 for JPEG), clipped to the frame."""
+    from .sensor import BLOOM_STEPS
+    out = []
+    t = np.linspace(0.0, 2 * math.pi, 32, endpoint=False)
+    align = 16 if spec.output == "jpeg" else 2 if spec.bayer else 1
+    for i in ids:
+        j = int(np.flatnonzero(leds.ids == i)[0])
+        r = float(leds.radius_m[j])
+        rim = leds.positions[j] + r * np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1)
+        uv = camera.project(rim, pose.R_wc, pose.C)
+        (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
+        m = MARGIN_PX + MARGIN_REL * 0.5 * max(u1 - u0, v1 - v0)
+        bloom = BLOOM_STEPS if spec.blooming else 0        # a streak's reach
+        mu, mv = m + (bloom if spec.readout == "columns" else 0), m + (bloom if spec.readout == "rows" else 0)
+        x0 = max(0, int(math.floor(u0 - mu)) // align * align)
+        y0 = max(0, int(math.floor(v0 - mv)) // align * align)
+        x1 = min(camera.width, -(-int(math.ceil(u1 + mu + 1)) // align) * align)
+        y1 = min(camera.height, -(-int(math.ceil(v1 + mv + 1)) // align) * align)
+        out.append((y0, y1, x0, x1))
+    return out
+
+
+def _gray_peak(crops: Sequence[np.ndarray], black: float) -> float:
+    """The peak above black (DN) of images as the detector measures it (float32, grey)."""
+    from .detect import to_gray
+    return max((float(to_gray(c).max() - np.float32(black)) for c in crops), default=-np.inf)
+
+
+# -------------------------------------------------------------------------------- one frame
+class FrameNoise:
+    """Detects one frame's LEDs in windows of its exposures, as its whole frame is detected."""
+
+    def __init__(self, scene: Scene, sensor, pose: Pose, active: Sequence[int], image: np.ndarray):
+        from .sensor import photometric_calibration
+        self.scene, self.sensor, self.pose = scene, sensor, pose
+        self.camera = Camera.from_spec(scene.camera, scene.render.scale)
+        self.leds = led_map(scene)
+        spec = scene.camera.sensor
+        self.spec = spec
+        cam, leds = self.camera, self.leds
+        vis = visible(cam, pose, leds) & ~occluded(scene, pose, leds)
+        uv = cam.project(leds.positions, pose.R_wc, pose.C)
+        self.active = [int(i) for i in active]
+        self.expected = {int(leds.ids[i]): (float(uv[i, 0]), float(uv[i, 1])) for i in self.active if vis[i]}
+        self.ids = list(self.expected)
+        photometric = photometric_calibration(scene.camera, scene.render.scale)
+        self.kw = dict(black_level=float(photometric["black_level_dn"]),
+                       saturation_dn=photometric["saturation_dn"], mode="oracle",
+                       row_time_s=cam.row_time_s, modulation=scene.leds.modulation)
+        self.boxes = windows(cam, pose, leds, self.ids, spec)
+        self.levels = self._frame_levels(image) if self.ids else {}
+
+    def _frame_levels(self, image: np.ndarray) -> dict:
+        """The whole frame's background, noise, stripe axis, and its peak outside the windows."""
+        from .detect import detect
+        lv: dict = {}
+        detect(image, self.camera, self.leds, expected=self.expected, levels_out=lv, **self.kw)
+        if "axis" not in lv:       # (no blob at all: the readout's axis, as stripes would have it)
+            lv["axis"] = 0 if self.spec.readout == "rows" else 1
+        rest = np.array(image, copy=True)
+        for y0, y1, x0, x1 in self.boxes:
+            rest[y0:y1, x0:x1] = 0
+        lv["outside_peak"] = _gray_peak([rest], self.kw["black_level"])
+        return lv
+
+    def exposure(self, radiance: np.ndarray, g: np.random.Generator) -> list[np.ndarray]:
+        """The windows of one exposure, as the dataset's image file would hold them."""
+        from .sensor import decode, encode, needs_isp
+        crops = self.sensor.capture_windows([radiance[y0:y1, x0:x1] for y0, y1, x0, x1 in self.boxes],
+                                            [(y0, x0) for y0, _, x0, _ in self.boxes], g)
+        if needs_isp(self.spec):      # through the file, as the detector sees it (JPEG's loss)
+            crops = [decode(encode(c, self.spec)) for c in crops]
+        return crops
+
+    def linear(self, radiance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(covariance (n_leds, 2, 2), centroid (n_leds, 2)) of each LED's centroid, to first
+        order in the pixels' noise: the noise-free exposure of its window
+        (:meth:`Sensor.mean_windows`) detected as the frame is, with the centroid's derivative
+        by each pixel (``detect(gradients=...)``), and Σ = Gᵀ diag(var) G over the pixels (their
+        noise is independent).  NaN where the noise-free window shows no blob for the LED."""
+        from .detect import detect
+        means = self.sensor.mean_windows([radiance[y0:y1, x0:x1] for y0, y1, x0, x1 in self.boxes],
+                                         [(y0, x0) for y0, _, x0, _ in self.boxes])
+        cov = np.full((len(self.ids), 2, 2), np.nan)
+        mean = np.full((len(self.ids), 2), np.nan)
+        self.lin: list = [None] * len(self.ids)         # (the window's mean, G, the crop's box)
+        for j, (lid, (y0, _, x0, _), (dn, var)) in enumerate(zip(self.ids, self.boxes, means)):
+            exp = {k: (u - x0, v - y0) for k, (u, v) in self.expected.items()}
+            grads: list = []
+            d = detect(dn, self.camera, self.leds, expected=exp, levels=self.levels, gradients=grads,
+                       **self.kw)
+            hit = np.flatnonzero(d.led_id == lid)
+            if not hit.size:
+                continue
+            (cx, cy), G = grads[hit[0]]
+            h, w = G.shape[1:]
+            v = var[cy:cy + h, cx:cx + w]
+            cov[j] = np.einsum("aij,ij,bij->ab", G, v, G)
+            mean[j] = d.u[hit[0]] + x0, d.v[hit[0]] + y0
+            self.lin[j] = (dn[cy:cy + h, cx:cx + w], G, (slice(cy, cy + h), slice(cx, cx + w)))
+        return cov, mean
+
+    def predicted(self, crops: Sequence[np.ndarray]) -> np.ndarray:
+        """(n_leds, 2) the centroid shifts that the first-order model (:meth:`linear`, called
+        first) predicts for an exposure's windows: G · (pixels − their mean); NaN where none."""
+        out = np.full((len(self.ids), 2), np.nan)
+        for j, (lin, c) in enumerate(zip(self.lin, crops)):
+            if lin is not None:
+                m, G, box = lin
+                out[j] = np.einsum("aij,ij->a", G, c[box].astype(np.float64) - m)
+        return out
+
+    def centroids(self, crops: Sequence[np.ndarray]) -> np.ndarray:
+        """(n_leds, 2) centroids (frame pixels) of each LED in its window; NaN where not found."""
+        from .detect import detect
+        lv = dict(self.levels)
+        if self.spec.output != "jpeg":            # (a photo maps its own background)
+            lv["peak"] = max(lv["outside_peak"], _gray_peak(crops, self.kw["black_level"]))
+        out = np.full((len(self.ids), 2), np.nan)
+        for j, (lid, (y0, _, x0, _), c) in enumerate(zip(self.ids, self.boxes, crops)):
+            exp = {k: (u - x0, v - y0) for k, (u, v) in self.expected.items()}
+            d = detect(c, self.camera, self.leds, expected=exp, levels=lv, **self.kw)
+            hit = np.flatnonzero(d.led_id == lid)
+            if hit.size:
+                out[j] = d.u[hit[0]] + x0, d.v[hit[0]] + y0
+        return out
+
+
+def linearised(spec) -> bool:
+    """Whether a frame's noise is measured with the first-order model as a control variate
+    (:func:`control_stats`): where the pixels' noise is independent and additive, a raw frame.
+    An ISP (Bayer, a tone curve, JPEG) mixes and bends it: there the exposures alone measure it."""
+    from .sensor import needs_isp
+    return not needs_isp(spec)
+
+
+def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndarray, data: bytes,
+                  exposures: int | None = None) -> list[dict]:
+    """The rows of ``truth/centroid_noise.csv`` for one frame (a ``pipeline.FramePlan``):
+    ``radiance`` is its composed radiance, ``dn`` the sensor's output and ``data`` the image file
+    written (the detector's frame levels come from the image as a reader decodes it).
+    ``exposures``: that many exposures (default :func:`exposure_count`, else
+    :data:`CONTROL_EXPOSURES` beside the first-order model where :func:`linearised`, else
+    :data:`EXPOSURES` alone)."""
+    from .sensor import decode
+    linear = linearised(scene.camera.sensor)
+    K = exposure_count() if exposures is None else int(exposures)
+    K = K if K is not None else CONTROL_EXPOSURES if linear else EXPOSURES
+    image = dn if dn.ndim == 2 and scene.camera.sensor.output != "jpeg" else decode(data)
+    fn = FrameNoise(scene, sensor, frame.pose, frame.active, image)
+    centres = [fn.expected[i] for i in fn.ids]
+    if linear:
+        cov, mean = fn.linear(radiance) if fn.ids else (np.zeros((0, 2, 2)), np.zeros((0, 2)))
+    samples = np.full((K, len(fn.ids), 2), np.nan)
+    pred = np.full((K, len(fn.ids), 2), np.nan)
+    for k in range(K if fn.ids else 0):
+        g = rng(scene.seed, "centroid_noise", frame.frame_id, k)
+        crops = fn.exposure(radiance, g)
+        samples[k] = fn.centroids(crops)
+        if linear:
+            pred[k] = fn.predicted(crops)
+    if linear:
+        return control_rows(frame.frame_id, fn.active, fn.ids, centres, cov, mean, samples, pred)
+    return rows(frame.frame_id, fn.active, fn.ids, centres, samples)
+
+
+def rows(frame_id: int, active: Sequence[int], ids: Sequence[int], centres: Sequence[tuple[float, float]],
+         samples: np.ndarray) -> list[dict]:
+    """Per active LED: the statistics of its (K, 2) centroid samples (NaN rows for the others)."""
+    stats = {lid: blob_stats(samples[:, j], c) for j, (lid, c) in enumerate(zip(ids, centres))}
+    nan = dict(sigma_u_px=np.nan, sigma_v_px=np.nan, rho=np.nan, bias_u_px=np.nan, bias_v_px=np.nan,
+               n_exposures=0)
+    return [{"frame_id": int(frame_id), "led_id": int(i), **stats.get(int(i), nan)} for i in active]
+
+
+def control_rows(frame_id: int, active: Sequence[int], ids: Sequence[int],
+                 centres: Sequence[tuple[float, float]], cov: np.ndarray, mean: np.ndarray,
+                 samples: np.ndarray, pred: np.ndarray) -> list[dict]:
+    """Per active LED: its centroid covariance and bias from the first-order model and a few
+    exposures (:func:`control_stats`; NaN rows for the LEDs not visible or not found)."""
+    stats = {lid: control_stats(S, m, samples[:, j], pred[:, j], c)
+             for j, (lid, c, S, m) in enumerate(zip(ids, centres, cov, mean))}
+    return [{"frame_id": int(frame_id), "led_id": int(i), **stats.get(int(i), _NAN_ROW)} for i in active]
+
+
+_NAN_ROW = dict(sigma_u_px=np.nan, sigma_v_px=np.nan, rho=np.nan, bias_u_px=np.nan, bias_v_px=np.nan,
+                n_exposures=0)
+
+
+def control_stats(cov_lin: np.ndarray, c0: np.ndarray, xy: np.ndarray, pred: np.ndarray,
+                  centre: tuple[float, float]) -> dict:
+    """A blob's centroid covariance and bias with the first-order model as a control variate.
+
+    ``cov_lin`` = G diag(var) Gᵀ is the exact covariance of the model's prediction G ε of an
+    exposure's centroid shift; ``xy`` (K, 2) the detector's centroids of K exposures and ``pred``
+    (K, 2) the predictions G ε_k of the same exposures.  The covariance is
+    ``cov_lin + cov(xy) − cov(pred)`` (sample covariances of the same draws): unbiased, and its
+    error is that of the difference alone, the part of the detector's response that is not
+    linear (a pixel crossing the threshold changes the blob's box, so the pixels fitted), which
+    is a small part: a far smaller error than the same exposures' plain sample covariance
+    (tests/test_centroid_noise.py, and the module docstring).  The bias: the mean of
+    ``xy − pred`` minus the projected centre.  Too few detections: a NaN row."""
+    ok = np.isfinite(xy).all(axis=1) & np.isfinite(pred).all(axis=1)
+    n = int(ok.sum())
+    if n < max(3, MIN_DETECTED * len(xy)) or not (np.all(np.isfinite(cov_lin)) and np.all(np.isfinite(c0))):
+        return {**_NAN_ROW, "n_exposures": n}
+    x, p = xy[ok], pred[ok]
+    S = cov_lin + np.cov(x.T, ddof=1) - np.cov(p.T, ddof=1)
+    w, V = np.linalg.eigh(0.5 * (S + S.T))          # (a draw can leave it just off positive)
+    S = (V * np.maximum(w, 0.0)) @ V.T
+    su, sv = math.sqrt(S[0, 0]), math.sqrt(S[1, 1])
+    rho = S[0, 1] / (su * sv) if su > 0 and sv > 0 else 0.0
+    m = (x - p).mean(axis=0)
+    return dict(sigma_u_px=su, sigma_v_px=sv, rho=float(rho), bias_u_px=float(m[0] - centre[0]),
+                bias_v_px=float(m[1] - centre[1]), n_exposures=n)
+
+
+def blob_stats(xy: np.ndarray, centre: tuple[float, float]) -> dict:
+    """σ_u, σ_v, ρ and the bias of (K, 2) samples (NaN rows: not detected)."""
+    ok = np.isfinite(xy).all(axis=1)
+    n = int(ok.sum())
+    if n < max(3, MIN_DETECTED * len(xy)):
+        return dict(sigma_u_px=np.nan, sigma_v_px=np.nan, rho=np.nan, bias_u_px=np.nan,
+                    bias_v_px=np.nan, n_exposures=n)
+    x = xy[ok]
+    cov = np.cov(x.T, ddof=1)
+    su, sv = math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1])
+    rho = cov[0, 1] / (su * sv) if su > 0 and sv > 0 else 0.0
+    m = x.mean(axis=0)
+    return dict(sigma_u_px=su, sigma_v_px=sv, rho=float(rho), bias_u_px=float(m[0] - centre[0]),
+                bias_v_px=float(m[1] - centre[1]), n_exposures=n)
+
+
+def part_bytes(rows_: list[dict]) -> bytes:
+    from .dataset import csv_bytes
+    return csv_bytes(pd.DataFrame(rows_, columns=COLUMNS))
+
+
+def pose_part(pose_id: int, rows_: list[dict]) -> dict[str, bytes]:
+    """The work file of one pose's rows, as a render task returns it ({name: bytes}): the one
+    place that names and encodes a pose's part."""
+    return {part_name(pose_id): part_bytes(rows_)}
+
+
+# ------------------------------------------------------------------------ the dataset's table
+#: the code whose output the table is (its own producer: a dataset's images stay valid when only
+#: this changes, and an older dataset is completed, not rendered afresh)
+NOISE_MODULES = ("centroid_noise", "detect", "sensor")
+
+
+def producer() -> dict:
+    """What makes ``truth/centroid_noise.csv``: its code and the exposures per frame (recorded in
+    the manifest's ``meta.centroid_noise``)."""
+    from .dataset import code_sha256
+    return {"code_sha256": code_sha256(NOISE_MODULES), "exposures": exposure_count()}
+
+
+def part_name(pose_id: int) -> str:
+    """A pose's work file, named with its producer (a part of other code is never taken)."""
+    return PART.format(producer()["code_sha256"][:8], pose_id)
+
+
+class NoiseTable:
+    """``truth/centroid_noise.csv`` across a (resumable) render: a part per pose while the poses
+    render, merged into the one table at the end, the parts then dropped.
+
+    A pose is done when its part is intact or the finished table of an earlier run of the same
+    producer (:func:`producer`) has its frames (every frame has rows there).  A dataset rendered
+    before the table existed, or by another producer of it, has all its poses to do."""
+
+    def __init__(self, writer, frames_by_pose: dict[int, list]):
+        import logging
+        self.writer, self.by_pose = writer, frames_by_pose
+        self.done_frames: set[int] = set()
+        self.old = pd.DataFrame(columns=COLUMNS)
+        recorded = writer.manifest["meta"].get("centroid_noise")
+        if writer.done(TABLE) and recorded == producer():
+            self.old = pd.read_csv(writer.root / TABLE)
+            self.done_frames = set(int(f) for f in self.old["frame_id"])
+        elif writer.manifest["files"]:
+            why = "measured by other code or exposures" if recorded else "has none"
+            logging.getLogger("occbench").warning(
+                "%s: %s %s; measuring each blob's centroid noise (its poses are rendered again, "
+                "their images kept)", writer.root, TABLE, why)
+
+    def pending(self, pose_id: int) -> list[str]:
+        """The part that pose ``pose_id`` still has to write ([] when the table has it)."""
+        if all(fr.frame_id in self.done_frames for fr in self.by_pose[pose_id]):
+            return []
+        return [part_name(pose_id)]
+
+    def finish(self, pose_ids: Sequence[int]) -> None:
+        """Write the table of ``pose_ids``'s frames, record its producer, drop the parts."""
+        parts = []
+        for pid in pose_ids:
+            name = part_name(pid)
+            if self.writer.done(name):
+                parts.append(pd.read_csv(self.writer.root / name))
+        fids = [fr.frame_id for pid in pose_ids for fr in self.by_pose[pid]]
+        old = self.old[self.old["frame_id"].isin(fids)]
+        table = pd.concat([t for t in [old, *parts] if len(t)] or [self.old], ignore_index=True)
+        table = table.drop_duplicates(["frame_id", "led_id"], keep="last")
+        table = table.sort_values(["frame_id", "led_id"], kind="stable").reset_index(drop=True)
+        for c in TYPES:
+            table[c] = table[c].astype(int)
+        self.writer.write_table(TABLE, table[COLUMNS])
+        self.writer.manifest["meta"]["centroid_noise"] = producer()
+        prefix = PART.split("{")[0]
+        self.writer.forget(prefix)
+        for q in (self.writer.root / prefix).parent.glob(Path(prefix).name + "*"):
+            q.unlink(missing_ok=True)
+
+
+def read_table(ds) -> pd.DataFrame | None:
+    """A dataset's ``truth/centroid_noise.csv`` (validated), or None when it has none (older
+    datasets)."""
+    from .dataset import read_table as _read
+    if TABLE not in ds.manifest.get("files", {}):
+        return None
+    types = {c: TYPES.get(c, "float") for c in COLUMNS[:2]}
+    df = _read(ds.root / TABLE, types)
+    for c in COLUMNS[2:]:
+        if c not in df.columns:
+            from .errors import DatasetError
+            raise DatasetError(f"{ds.root / TABLE}: missing column {c}")
+        df[c] = pd.to_numeric(df[c], errors="coerce")
+    return df

@@ -1,0 +1,389 @@
+"""The measured centroid noise (benchmark/centroid_noise.py) and the bound built on it
+(benchmark/bound.py): known answers, and a Monte Carlo run of the maximum-likelihood solve.
+
+The Monte Carlo check renders one ci-small pose, measures its blobs' covariances exactly as a
+render does (``measure_frame``, K exposures), and then exposes the same frame T more times with
+other draws, detects each exposure like the dataset's frames and solves each for the pose by
+maximum likelihood (with the measured covariances).  The solve's position covariance about its
+mean (bias removed) must lie at or above the bound within Monte Carlo error, and not far above it.
+"""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from benchmark import bound
+from benchmark import centroid_noise as cn
+from benchmark import pipeline as P
+from benchmark import sensor_kernel
+from benchmark.geometry import phone_rotation, quat_from_matrix, rotvec_to_matrix
+from benchmark.scene import load_scene, scene_from_dict
+from benchmark.seeds import rng
+from benchmark.sensor import Sensor, compose
+
+from scene_edits import base
+from synthetic import scene_layers
+
+needs_kernel = pytest.mark.skipif(not sensor_kernel.available(),
+                                  reason="windows equal the frame's pixels with the fused kernel only")
+
+
+def expose_frame(scene, sensor, layers, fr):
+    """A frame as the render makes it: (radiance, image, generator state before the noise)."""
+    g = rng(scene.seed, "frame", fr.frame_id)
+    rad = compose(layers, list(fr.active), scene, fr.frame_id, g)
+    state = g.bit_generator.state
+    return rad, sensor.capture(rad, g), state
+
+
+def at(state) -> np.random.Generator:
+    g = np.random.Generator(np.random.PCG64())
+    g.bit_generator.state = state
+    return g
+
+
+def check_windows_detect_as_the_frame(scene, layers):
+    from benchmark.detect import detect
+    sensor = Sensor.from_spec(scene.camera, scene.render.scale)
+    for fr in [f for f in P.plan(scene) if f.pose.pose_id == layers.pose_id]:
+        rad, img, state = expose_frame(scene, sensor, layers, fr)
+        fn = cn.FrameNoise(scene, sensor, fr.pose, fr.active, img)
+        assert len(fn.ids) >= 3
+        crops = fn.exposure(rad, at(state))
+        for c, (y0, y1, x0, x1) in zip(crops, fn.boxes):
+            assert np.array_equal(c, img[y0:y1, x0:x1])
+        full = detect(img, fn.camera, fn.leds, expected=fn.expected, **fn.kw)
+        mine = fn.centroids(crops)
+        for j, lid in enumerate(fn.ids):
+            k = np.flatnonzero(full.led_id == lid)
+            assert k.size == 1
+            np.testing.assert_allclose(mine[j], [full.u[k[0]], full.v[k[0]]], atol=1e-9, rtol=0)
+
+
+@needs_kernel
+def test_windows_detect_as_their_frame_synthetic_saturated_columns():
+    """Bright LEDs (clipped, blooming), stripes along columns: each LED's window, detected with the
+    frame's levels, gives the centroid that the whole frame's detection gives."""
+    d = base()
+    d["leds"]["luminous_flux_lm"] = 4000
+    d["camera"]["sensor"].update(readout="columns", blooming=True)
+    scene = scene_from_dict(d, "test")
+    pose = P.plan(scene)[0].pose
+    check_windows_detect_as_the_frame(scene, scene_layers(scene, pose, P.scene_camera(scene), ss=4))
+
+
+@pytest.fixture(scope="module")
+def ci_pose():
+    """scenes/ci-small.yaml: pose 0's rendered layers and its frames."""
+    from benchmark.render import render_pose, setup_variant
+    scene = load_scene("scenes/ci-small.yaml")
+    setup_variant(scene.render.variant)
+    frames = [f for f in P.plan(scene) if f.pose.pose_id == 0]
+    return scene, render_pose(scene, P.scene_camera(scene), frames[0].pose), frames
+
+
+@needs_kernel
+def test_windows_detect_as_their_frame_rendered(ci_pose):
+    scene, layers, _ = ci_pose
+    check_windows_detect_as_the_frame(scene, layers)
+
+
+def test_blob_stats_known_answer_and_nan_rows():
+    g = np.random.default_rng(2)
+    cov = np.array([[0.04 ** 2, 0.6 * 0.04 * 0.01], [0.6 * 0.04 * 0.01, 0.01 ** 2]])
+    xy = g.multivariate_normal([100.3, 50.2], cov, 4000)
+    xy[:100] = np.nan                                       # missed in a few exposures
+    s = cn.blob_stats(xy, (100.0, 50.0))
+    assert s["n_exposures"] == 3900
+    assert s["sigma_u_px"] == pytest.approx(0.04, rel=4 / math.sqrt(2 * 3899))
+    assert s["sigma_v_px"] == pytest.approx(0.01, rel=4 / math.sqrt(2 * 3899))
+    assert s["rho"] == pytest.approx(0.6, abs=4 * (1 - 0.36) / math.sqrt(3900))
+    assert s["bias_u_px"] == pytest.approx(0.3, abs=4 * 0.04 / math.sqrt(3900))
+    assert s["bias_v_px"] == pytest.approx(0.2, abs=4 * 0.01 / math.sqrt(3900))
+    few = xy.copy()
+    few[: int(0.6 * len(few))] = np.nan                     # found in fewer than half
+    assert np.isnan(cn.blob_stats(few, (100.0, 50.0))["sigma_u_px"])
+    rows = cn.rows(7, [0, 3, 5], [3], [(100.0, 50.0)], xy[:, None, :])
+    assert [r["led_id"] for r in rows] == [0, 3, 5]
+    assert np.isnan(rows[0]["sigma_u_px"]) and rows[0]["n_exposures"] == 0
+    assert rows[1]["sigma_u_px"] == pytest.approx(s["sigma_u_px"])
+
+
+def test_noise_table_merges_parts_and_resumes(tmp_path):
+    from benchmark.dataset import DatasetWriter
+    scene = load_scene("scenes/ci-small.yaml")
+    by_pose: dict = {}
+    for fr in P.plan(scene):
+        by_pose.setdefault(fr.pose.pose_id, []).append(fr)
+    w = DatasetWriter(tmp_path / "ds", scene)
+    t = cn.NoiseTable(w, by_pose)
+    assert t.pending(0) == [cn.part_name(0)]
+    for pid in (0, 1):
+        rows = [dict(frame_id=fr.frame_id, led_id=i, sigma_u_px=0.01 * (i + 1), sigma_v_px=0.02,
+                     rho=0.1, bias_u_px=0.0, bias_v_px=0.0, n_exposures=5)
+                for fr in by_pose[pid] for i in fr.active]
+        w.write(*next(iter(cn.pose_part(pid, rows).items())))
+    t.finish([0, 1])
+    w.commit("complete")
+    table = pd.read_csv(tmp_path / "ds" / cn.TABLE)
+    assert list(table.columns) == cn.COLUMNS
+    assert set(table.frame_id) == {fr.frame_id for pid in (0, 1) for fr in by_pose[pid]}
+    assert not list((tmp_path / "ds" / "truth").glob(".centroid_noise*"))
+    assert not any(k.startswith("truth/.") for k in w.manifest["files"])
+    w2 = DatasetWriter(tmp_path / "ds", scene)                # a later, longer render resumes
+    t2 = cn.NoiseTable(w2, by_pose)
+    assert t2.pending(0) == [] and t2.pending(1) == [] and t2.pending(2) == [cn.part_name(2)]
+
+
+# ---------------------------------------------------------------------------- the bound's tables
+def _truth(frames):
+    return pd.DataFrame([dict(frame_id=f, x_m=C[0], y_m=C[1], z_m=C[2],
+                              **dict(zip(("qw", "qx", "qy", "qz"), quat_from_matrix(R))))
+                         for f, (R, C) in frames.items()])
+
+
+def test_frame_bound_tables_known_answers():
+    """Isotropic covariances give the scalar-σ bound; the bias of a small pose perturbation's
+    image displacement gives back that perturbation's position error."""
+    from benchmark.camera import Camera
+    from benchmark.geometry import LedMap
+    cam = Camera.from_spec(load_scene("scenes/ci-small.yaml").camera)
+    X = np.array([[0.5 + 0.5 * (i % 3), 0.5 + 0.5 * (i // 3), 2.2] for i in range(9)])
+    leds = LedMap(ids=np.arange(9), positions=X, radius_m=np.full(9, 0.05), frequency_hz=np.zeros(9))
+    R, C = phone_rotation(0.3, 0.05, 0.4), np.array([1.1, 0.9, 0.1])
+    dth, dC = np.array([2e-4, -1e-4, 3e-4]), np.array([1.5e-3, -0.8e-3, 2.0e-3])
+    uv = cam.project(X, R, C)
+    shift = cam.project(X, R @ rotvec_to_matrix(dth), C + dC) - uv
+    lp = pd.DataFrame(dict(frame_id=0, led_id=np.arange(9), u_px=uv[:, 0], v_px=uv[:, 1], visible=1))
+    lp = pd.concat([lp, lp.assign(frame_id=1)])
+    noise = pd.DataFrame(dict(frame_id=0, led_id=np.arange(9), sigma_u_px=0.05, sigma_v_px=0.05, rho=0.0,
+                              bias_u_px=shift[:, 0], bias_v_px=shift[:, 1]))
+    g = np.random.default_rng(4)
+    aniso = noise.assign(frame_id=1, sigma_u_px=g.uniform(0.01, 0.1, 9), sigma_v_px=g.uniform(0.01, 0.1, 9),
+                         rho=g.uniform(-0.8, 0.8, 9))
+    used = pd.DataFrame(dict(frame_id=[0] * 9 + [1] * 9, led_id=list(range(9)) * 2))
+    out = bound.frame_bound_tables(cam, _truth({0: (R, C), 1: (R, C)}), used, leds,
+                                   pd.concat([noise, aniso]), lp)
+    assert out["crlb_rmse_3d_m"][0] == pytest.approx(bound.crlb_rmse_3d(cam, (R, C), X, 0.05), rel=1e-9)
+    assert out["sigma_px"][0] == pytest.approx(0.05)
+    assert out["bias_rmse_3d_m"][0] == pytest.approx(np.linalg.norm(dC), rel=1e-6)
+    cov = bound.covariances(aniso.sigma_u_px, aniso.sigma_v_px, aniso.rho)
+    assert out["crlb_rmse_3d_m"][1] == pytest.approx(bound.crlb_rmse_3d(cam, (R, C), X, cov_px=cov), rel=1e-9)
+    # the general path against a hand-built Fisher information
+    J = cam.pose_jacobian(X, R, C)
+    F = sum(J[i].T @ np.linalg.inv(cov[i]) @ J[i] for i in range(9))
+    np.testing.assert_allclose(bound.crlb_position_cov(cam, (R, C), X, cov_px=cov),
+                               np.linalg.inv(F)[3:, 3:], rtol=1e-6)
+    assert out["bias_rmse_3d_m"][1] == pytest.approx(np.linalg.norm(dC), rel=1e-6)
+    assert (out["sigma_source"] == "exposures").all()
+    # a used LED without a measured covariance: the frame's bound is unknown
+    gap = bound.frame_bound_tables(cam, _truth({0: (R, C)}), used, leds, noise.iloc[1:], lp)
+    assert np.isnan(gap["crlb_rmse_3d_m"][0]) and np.isnan(gap["bias_rmse_3d_m"][0])
+
+
+def test_frame_bound_falls_back_to_residuals_without_the_table():
+    from benchmark.camera import Camera
+    from benchmark.geometry import LedMap
+    cam = Camera.from_spec(load_scene("scenes/ci-small.yaml").camera)
+    X = np.array([[0.5 + 0.5 * (i % 3), 0.5 + 0.5 * (i // 3), 2.2] for i in range(9)])
+    leds = LedMap(ids=np.arange(9), positions=X, radius_m=np.full(9, 0.05), frequency_hz=np.zeros(9))
+    poses = {0: (np.eye(3), np.array([1.0, 1.0, 0.0])), 1: (phone_rotation(0.2, 0.0), np.array([0.9, 1.1, 0.0]))}
+    g = np.random.default_rng(1)
+    lp, det = [], []
+    for f, (R, C) in poses.items():
+        uv = cam.project(X, R, C)
+        for i in range(9):
+            lp.append(dict(frame_id=f, led_id=i, u_px=uv[i, 0], v_px=uv[i, 1], visible=1))
+            det.append(dict(frame_id=f, led_id=i, u_px=uv[i, 0] + g.normal(0, 0.2), v_px=uv[i, 1] + g.normal(0, 0.2)))
+    lp, det = pd.DataFrame(lp), pd.DataFrame(det)
+    frames = pd.DataFrame(dict(frame_id=[0, 1], led_count=[9, 9]))
+    # the bound is of the world as it is: the true camera and map (the told ones, which the
+    # realistic track's calibration and survey errors make differ, must not enter it)
+    ds = SimpleNamespace(camera=None, leds=None, truth_camera=lambda: cam, truth_leds=lambda: leds,
+                         frames=frames, manifest={"files": {}}, root="ds", truth=lambda: (_truth(poses), lp))
+    out = bound.frame_bound(ds, det)
+    assert list(out.columns) == bound.BOUND_COLUMNS
+    assert (out["sigma_source"] == "residuals").all() and out["bias_rmse_3d_m"].isna().all()
+    s = bound.centroid_sigma(det, lp)
+    for f, (R, C) in poses.items():
+        assert out["crlb_rmse_3d_m"][f] == pytest.approx(bound.crlb_rmse_3d(cam, (R, C), X, s))
+
+
+# -------------------------------------------------------------------- efficiency in results/
+def test_efficiency_violations(tmp_path):
+    d = tmp_path / "results" / "scene-a"
+    d.mkdir(parents=True)
+    pd.DataFrame([dict(solver="pnp_sqpnp", led_count=4, n_ok=8, efficiency=1.6),     # 1 + 3/4: fine
+                  dict(solver="pnp_sqpnp", led_count=9, n_ok=8, efficiency=1.8),     # beats it
+                  dict(solver="va_lm", led_count=3, n_ok=8, efficiency=3.0),         # root rule
+                  dict(solver="aoa_imu", led_count=9, n_ok=8, efficiency=9.0),       # uses the IMU
+                  dict(solver="rss_trilateration", led_count=9, n_ok=8, efficiency=9.0)]
+                 ).to_csv(d / "metrics.csv", index=False)
+    out = bound.efficiency_violations(tmp_path / "results")
+    assert len(out) == 1 and "pnp_sqpnp, 9 LEDs" in out[0]
+    assert bound.efficiency_se(8) == pytest.approx(0.25)
+
+
+def test_committed_results_never_beat_the_bound():
+    """Every results/*/metrics.csv made with the measured centroid noise (it has
+    ``bias_rmse_3d_m``): no camera-only solver above 1 + 3 s.e."""
+    from pathlib import Path
+    new = [p for p in Path("results").glob("*/metrics.csv") if "bias_rmse_3d_m" in pd.read_csv(p, nrows=0).columns]
+    if not new:
+        pytest.skip("results/ predate the measured centroid noise; regenerate them")
+    assert bound.efficiency_violations("results") == []
+
+
+# ----------------------------------------------- the first-order model and its control variate
+def test_control_stats_known_answer():
+    """Centroids = the model's prediction + an independent part of known covariance: the
+    covariance comes back as cov_lin + that part, the bias as the independent part's mean, to
+    the precision the draws support; a blob found too rarely has a NaN row."""
+    g = np.random.default_rng(3)
+    K = 4000
+    cov_lin = np.array([[4e-4, 1e-4], [1e-4, 9e-4]])
+    extra = np.array([[1e-4, 0.0], [0.0, 0.5e-4]])
+    pred = g.multivariate_normal([0, 0], cov_lin, K)
+    xy = np.array([10.0, 20.0]) + pred + g.multivariate_normal([0.01, -0.02], extra, K)
+    st = cn.control_stats(cov_lin, np.array([10.0, 20.0]), xy, pred, (10.0, 20.0))
+    want = cov_lin + extra
+    for a, key in enumerate(("sigma_u_px", "sigma_v_px")):
+        # the error is that of cov(xy) − cov(pred) alone: variance (4 c e + 2 e²) / K for the
+        # axis's model variance c and extra e; σ's relative error half that of σ²
+        cl, ex = cov_lin[a, a], extra[a, a]
+        rel = math.sqrt((4 * cl * ex + 2 * ex ** 2) / K) / want[a, a] / 2
+        assert st[key] == pytest.approx(math.sqrt(want[a, a]), rel=4 * rel)
+    assert st["bias_u_px"] == pytest.approx(0.01, abs=4 * 0.01 / math.sqrt(K))
+    assert st["bias_v_px"] == pytest.approx(-0.02, abs=4 * 0.0071 / math.sqrt(K))
+    assert st["n_exposures"] == K
+    few = xy.copy()
+    few[: K // 2 + 1] = np.nan
+    assert np.isnan(cn.control_stats(cov_lin, np.zeros(2), few, pred, (0, 0))["sigma_u_px"])
+
+
+@pytest.fixture(scope="module")
+def ci_exposures(ci_pose):
+    """Pose 0's first frame (4 LEDs): its first-order model, and K = 200 exposures (the seeds of
+    the render's own, then more) detected, with the model's predictions."""
+    scene, layers, frames = ci_pose
+    fr = frames[0]
+    sensor = Sensor.from_spec(scene.camera, scene.render.scale)
+    rad, img, _ = expose_frame(scene, sensor, layers, fr)
+    fn = cn.FrameNoise(scene, sensor, fr.pose, fr.active, img)
+    cov, mean = fn.linear(rad)
+    K = 200
+    meas, pred = np.full((K, len(fn.ids), 2), np.nan), np.full((K, len(fn.ids), 2), np.nan)
+    for k in range(K):
+        crops = fn.exposure(rad, rng(scene.seed, "centroid_noise", fr.frame_id, k))
+        meas[k], pred[k] = fn.centroids(crops), fn.predicted(crops)
+    assert np.isfinite(meas).all() and np.isfinite(pred).all()
+    return SimpleNamespace(scene=scene, sensor=sensor, fr=fr, rad=rad, img=img, fn=fn, cov=cov,
+                           mean=mean, meas=meas, pred=pred)
+
+
+def test_gradient_is_the_detectors_derivative(ci_exposures):
+    """For small perturbations of a noise-free window (a fifth of the sensor's noise) the
+    detector's centroid moves by G ε: the slope of the one against the other is 1 to 1 %, and
+    what G ε leaves unexplained is under 3 % of it."""
+    from benchmark.detect import detect
+    c = ci_exposures
+    fn = c.fn
+    means = c.sensor.mean_windows([c.rad[y0:y1, x0:x1] for y0, y1, x0, x1 in fn.boxes],
+                                  [(y0, x0) for y0, _, x0, _ in fn.boxes])
+    g = np.random.default_rng(0)
+    for j, lid in enumerate(fn.ids):
+        (m, var), (y0, _, x0, _) = means[j], fn.boxes[j]
+        exp = {k: (u - x0, v - y0) for k, (u, v) in fn.expected.items()}
+        grads: list = []
+        d = detect(m, fn.camera, fn.leds, expected=exp, levels=fn.levels, gradients=grads, **fn.kw)
+        h0 = int(np.flatnonzero(d.led_id == lid)[0])
+        (cx, cy), G = grads[h0]
+        dc, lin = [], []
+        for _ in range(40):
+            e = 0.2 * g.standard_normal(m.shape) * np.sqrt(var)
+            dd = detect((m + e).astype(np.float32), fn.camera, fn.leds, expected=exp, levels=fn.levels, **fn.kw)
+            k = int(np.flatnonzero(dd.led_id == lid)[0])
+            dc.append([dd.u[k] - d.u[h0], dd.v[k] - d.v[h0]])
+            lin.append(np.einsum("aij,ij->a", G, e[cy:cy + G.shape[1], cx:cx + G.shape[2]]))
+        dc, lin = np.array(dc), np.array(lin)
+        for a in range(2):
+            assert np.polyfit(lin[:, a], dc[:, a], 1)[0] == pytest.approx(1.0, abs=0.01)
+            assert np.std(dc[:, a] - lin[:, a]) < 0.03 * np.std(lin[:, a])
+
+
+def test_control_variate_matches_plain_monte_carlo(ci_exposures):
+    """The table's method (the first-order model and 16 exposures) against 200 plain exposures:
+    the ratio of the σ's, pooled over the frame's blobs and axes, is 1 within 3 standard errors of
+    that mean (the plain σ's own error, 1/sqrt(2·199) = 5 %, and the method's); the first-order
+    model alone misses part of the noise (a pixel crossing the threshold changes the pixels
+    fitted), which the exposures put back."""
+    c = ci_exposures
+    plain = np.stack([np.sqrt(np.diag(np.cov(c.meas[:, j].T))) for j in range(len(c.fn.ids))])
+    cv = np.array([[st["sigma_u_px"], st["sigma_v_px"]] for st in
+                   (cn.control_stats(c.cov[j], c.mean[j], c.meas[:16, j], c.pred[:16, j], (0, 0))
+                    for j in range(len(c.fn.ids)))])
+    lin = np.sqrt(np.stack([np.diag(S) for S in c.cov]))
+    r = (cv / plain).ravel()
+    se = r.std(ddof=1) / math.sqrt(r.size)
+    assert abs(r.mean() - 1) <= 3 * se and se < 0.05, f"σ ratio {r.mean():.3f} ± {se:.3f}: {np.round(r, 3)}"
+    assert (lin / plain).mean() < r.mean()
+    # the render's rows are these statistics (the same seeds)
+    rows = cn.measure_frame(c.scene, c.sensor, c.fr, c.rad, c.img, b"", exposures=16)
+    got = {r_["led_id"]: r_ for r_ in rows}
+    for j, lid in enumerate(c.fn.ids):
+        assert got[lid]["sigma_u_px"] == pytest.approx(cv[j, 0], rel=1e-9)
+
+
+# ------------------------------------------------------------------ the ML solve at the bound
+@needs_kernel
+def test_ml_solve_sits_at_the_bound(ci_exposures):
+    """The bound from the table's covariances (the first-order model and the render's 16
+    exposures); T = 200 other exposures of the same frame, each detected and solved by maximum
+    likelihood from the true pose, give a position covariance whose trace must be within 3 s.e.
+    of the bound's or above it, and efficiency ≥ 0.8.
+
+    The s.e. of the ratio trace(ML) / trace(bound) combines both estimates' sampling errors (from a
+    bootstrap over the trials and over the 16 exposures: for Gaussian errors about
+    sqrt(2 tr Σ² / (T − 1)) / tr Σ for the ML trace, ≤ 10 % at T = 200)."""
+    c = ci_exposures
+    scene, fn, fr = c.scene, c.fn, c.fr
+    T, K = 200, 16
+    trial = np.stack([fn.centroids(fn.exposure(c.rad, rng(scene.seed, "ml-check", fr.frame_id, t)))
+                      for t in range(T)])
+    assert np.isfinite(trial).all()
+    ids = fn.ids
+    X = fn.leds.positions[[int(np.flatnonzero(fn.leds.ids == i)[0]) for i in ids]]
+    R0, C0 = fr.pose.R_wc, fr.pose.C
+
+    def bound_trace(sel):
+        st = [cn.control_stats(c.cov[j], c.mean[j], c.meas[sel, j], c.pred[sel, j], (0, 0)) for j in range(len(ids))]
+        cov = bound.covariances(*(np.array([s_[k] for s_ in st]) for k in ("sigma_u_px", "sigma_v_px", "rho")))
+        return np.trace(bound.crlb_position_cov(fn.camera, (R0, C0), X, cov_px=cov)), cov
+
+    b, cov = bound_trace(np.arange(K))
+    # the same number through the dataset's path: measure_frame's rows, frame_bound_tables
+    rows = cn.measure_frame(scene, c.sensor, fr, c.rad, c.img, b"", exposures=K)
+    tb = bound.frame_bound_tables(fn.camera, _truth({fr.frame_id: (R0, C0)}),
+                                  pd.DataFrame(dict(frame_id=fr.frame_id, led_id=ids)), fn.leds,
+                                  pd.DataFrame(rows), pd.DataFrame(dict(frame_id=fr.frame_id, led_id=ids,
+                                                                        u_px=[fn.expected[i][0] for i in ids],
+                                                                        v_px=[fn.expected[i][1] for i in ids])))
+    assert tb["crlb_rmse_3d_m"][0] ** 2 == pytest.approx(b, rel=1e-9)
+    C = np.array([bound.ml_pose(fn.camera, X, trial[t], cov, R0, C0)[1] for t in range(T)])
+    ml = np.trace(np.cov(C.T))
+    ratio = ml / b
+    g = np.random.default_rng(0)
+    boots = []
+    for _ in range(200):
+        i, j = g.integers(0, K, K), g.integers(0, T, T)
+        boots.append(np.trace(np.cov(C[j].T)) / bound_trace(i)[0])
+    se = float(np.std(boots))
+    msg = (f"trace ML {ml:.3e} m², bound {b:.3e} m², ratio {ratio:.3f} ± {se:.3f}; "
+           f"efficiency {math.sqrt(1 / ratio):.3f}")
+    assert ratio >= 1 - 3 * se, msg
+    assert math.sqrt(1 / ratio) >= 0.8, msg
+    assert se < 0.2, msg
