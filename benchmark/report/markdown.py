@@ -19,8 +19,9 @@ _SUMMARY_NOTE = (
     "with PE = |Ĉ − C| (eq. 1); RMSE, median, p90 and max over the frames that did not fail. "
     "A frame fails when the solver gives up, gives no estimate, or lands more than the threshold "
     "from the truth (a wrong root). CRLB_3D: the Cramér–Rao bound on the RMSE of a camera-only "
-    "solver for the same frames, from the true geometry, the lens model and the measured "
-    "centroid noise; efficiency = CRLB_3D / RMSE_3D. Time: median per frame.\n")
+    "solver for the same frames, from the true geometry, the lens model and each blob's measured "
+    "centroid noise; efficiency = CRLB_3D / RMSE_3D. Bias: the position error that the detector's "
+    "bias alone causes (not in the bound). Time: median per frame.\n")
 
 
 def _md_cell(col: Column, v) -> str:

@@ -30,9 +30,15 @@ RANKING_NOTE = ("Ranked within each scene by RMSE_3D at the scene's largest LED 
                 "RMSE_3D eq.2 is the study's eq. 2 exactly: over every frame with an estimate, wrong "
                 "roots included (the figure to set beside the study's); 'no estimate' counts the "
                 "frames that have none. "
-                "CRLB_3D is the Cramér–Rao bound on the position RMSE of a camera-only solver for the "
-                "same frames (measured centroid noise, true geometry, full 6-DoF pose); "
-                "efficiency = CRLB_3D / RMSE_3D (1 is the physical limit).")
+                "CRLB_3D is the Cramér–Rao bound on the position RMSE of an unbiased camera-only "
+                "solver for the same frames: the true camera and LED positions, the full 6-DoF pose, "
+                "and each blob's centroid noise (its 2×2 covariance) as the render measured it. "
+                "efficiency = CRLB_3D / RMSE_3D (1 is the physical limit). The bound leaves out "
+                "what is not noise: the detector's bias (each blob's mean centroid is not the "
+                "projection of the LED's centre; 'bias' is the position error that alone causes) "
+                "and, on the realistic track, the calibration and survey errors of the camera and "
+                "map the solvers are told. A solver with more than the bearings (the IMU's prior) "
+                "or a root rule (3 LEDs) may show an efficiency above 1.")
 
 
 @dataclass(frozen=True)
@@ -69,16 +75,18 @@ COLUMNS: dict[str, Column] = {c.key: c for c in (
     Column("rmse_3d_m", "RMSE_3D", "mm"), Column("rmse_eq2_3d_m", "RMSE_3D eq.2", "mm"),
     Column("n_no_estimate", "no estimate", "int"), Column("median_m", "median", "mm"), Column("p90_m", "p90", "mm"),
     Column("max_m", "max", "mm"), Column("crlb_rmse_3d_m", "CRLB_3D", "mm"),
-    Column("efficiency", "efficiency", "eff"), Column("median_time_ms", "time (ms)", "ms"),
+    Column("efficiency", "efficiency", "eff"), Column("bias_rmse_3d_m", "bias", "mm"),
+    Column("median_time_ms", "time (ms)", "ms"),
     Column("package_version", "version", "text"), Column("dataset_hash", "dataset", "hash"),
 )}
 
 LEADERBOARD_KEYS = ("rank", "solver", "led_count", "rmse_3d_m", "rmse_x_m", "rmse_y_m", "rmse_z_m",
-                    "median_m", "p90_m", "fail_rate", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency", "median_time_ms",
-                    "package_version", "dataset_hash")
+                    "median_m", "p90_m", "fail_rate", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency", "bias_rmse_3d_m",
+                    "median_time_ms", "package_version", "dataset_hash")
 PAGE_KEYS = ("scene", *LEADERBOARD_KEYS)
 SUMMARY_METRICS = ("n_frames", "fail_rate", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m",
-                   "p90_m", "max_m", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency", "median_time_ms")
+                   "p90_m", "max_m", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency",
+                   "bias_rmse_3d_m", "median_time_ms")
 
 _ROW_IDENTITY = ("scene", "rank", "solver", "led_count", "package_version", "dataset_hash")
 ROW_METRICS = tuple(dict.fromkeys(
