@@ -56,6 +56,8 @@ SIGMA_SOURCES = {"exposures": "each blob's 2x2 centroid covariance, measured by 
                               "truth/centroid_noise.csv; it includes each blob's bias)"}
 #: solver inputs beyond the bearings that the bound assumes (solvers/__init__.py INPUTS)
 CAMERA_ONLY_INPUTS = ("bearings",)
+#: :func:`bound_note` of a row the bound applies to
+BOUND_APPLIES = "applies"
 #: up to this many LEDs a bearings solver picks among exactly consistent roots by a root rule
 ROOT_RULE_MAX_LEDS = 3
 
@@ -391,26 +393,47 @@ def efficiency_se(n_ok: int | np.ndarray) -> np.ndarray:
         return np.where(n > 0, 1.0 / np.sqrt(2.0 * np.maximum(n, 1.0)), np.inf)
 
 
-def efficiency_violations(results: str | Path = "results", sigmas: float = 3.0) -> list[str]:
-    """Rows of ``results/*/metrics.csv`` where a camera-only solver (inputs ``bearings``) beats the
-    bound: ``efficiency > 1 + sigmas · efficiency_se(n_ok)``.  Rows of solvers that use more
-    (the IMU, photometry: their ``inputs``) and rows of at most :data:`ROOT_RULE_MAX_LEDS` LEDs
-    (the root rule picks among exactly consistent poses) are marked, not checked.  Solvers not
-    installed here are skipped.  One line per violation; [] when there is none."""
+def bound_note(inputs: str | None, led_count: Any) -> str:
+    """Whether the bound applies to a row (``applies``), or why its efficiency may exceed 1
+    without beating it: a solver with more than the bearings (its ``inputs``: the IMU's prior, the LEDs'
+    fluxes), or at most :data:`ROOT_RULE_MAX_LEDS` LEDs (a root rule picks among exactly
+    consistent poses)."""
+    if inputs is not None and inputs not in CAMERA_ONLY_INPUTS:
+        return f"uses {inputs.replace('bearings+', '')}"
+    try:
+        if float(led_count) <= ROOT_RULE_MAX_LEDS:
+            return "root rule"
+    except (TypeError, ValueError):
+        pass
+    return BOUND_APPLIES
+
+
+def bound_notes(table: pd.DataFrame) -> pd.Series:
+    """:func:`bound_note` of each row of a metrics table (``solver``, ``led_count`` where it has
+    one); solvers not installed here count as camera-only."""
     from solvers import available_solvers
 
     inputs = {n: i.inputs for n, i in available_solvers().items()}
+    k = table["led_count"] if "led_count" in table else pd.Series(math.inf, index=table.index)
+    return pd.Series([bound_note(inputs.get(sv), n) for sv, n in zip(table["solver"], k)],
+                     index=table.index, dtype=object)
+
+
+def efficiency_violations(results: str | Path = "results", sigmas: float = 3.0) -> list[str]:
+    """Rows of ``results/*/metrics.csv`` where a camera-only solver beats the bound:
+    ``efficiency > 1 + sigmas · efficiency_se(n_ok)``.  Rows whose :func:`bound_note` is not
+    ``applies`` (the IMU, fluxes, a root rule) are marked, not checked.  One line per violation; [] when there is none."""
     out = []
     for path in sorted(Path(results).glob("*/metrics.csv")):
         m = pd.read_csv(path)
         if not {"solver", "n_ok", "efficiency"} <= set(m.columns):
             continue
-        for r in m.itertuples(index=False):
-            k = getattr(r, "led_count", math.inf)
-            if inputs.get(r.solver) not in CAMERA_ONLY_INPUTS or k <= ROOT_RULE_MAX_LEDS:
+        for r, note in zip(m.itertuples(index=False), bound_notes(m)):
+            if note != BOUND_APPLIES:
                 continue
             lim = 1.0 + sigmas * float(efficiency_se(r.n_ok))
             if np.isfinite(r.efficiency) and r.efficiency > lim:
+                k = getattr(r, "led_count", "all")
                 out.append(f"{path}: {r.solver}, {k} LEDs: efficiency {r.efficiency:.3f} > "
                            f"{lim:.3f} (1 + {sigmas:g} s.e., n_ok {r.n_ok})")
     return out

@@ -237,7 +237,9 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
             names.append(f"layers/pose_{pid:04d}/ambient.exr")
         return names
 
-    todo = [pid for pid in pose_ids if not all(writer.done(n) for n in expected(pid))]
+    # (a pose rendered again for its noise table alone keeps its verified images as they are)
+    kept = {n for pid in pose_ids for n in expected(pid) if writer.done(n)}
+    todo = [pid for pid in pose_ids if not all(n in kept for n in expected(pid))]
     if len(todo) < len(pose_ids):
         log.info("resuming: %d of %d poses already rendered", len(pose_ids) - len(todo), len(pose_ids))
     writer.commit("partial")
@@ -245,7 +247,8 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
     def write_pose(files: dict[str, bytes]) -> None:
         t = time.perf_counter()
         for rel, data in files.items():
-            writer.write(rel, data)
+            if rel not in kept:
+                writer.write(rel, data)
         writer.commit("partial")
         render_times.add(write_s=time.perf_counter() - t)
 
@@ -476,7 +479,11 @@ def score(ds: Dataset, est: pd.DataFrame, dets: pd.DataFrame | None = None, *,
         from .bound import frame_bound
         per_frame = per_frame.merge(frame_bound(ds, dets), on="frame_id", how="left")
     scored = scoring.score_frames(per_frame, fail_threshold_m)
-    return scored, scoring.metrics(scored)
+    table = scoring.metrics(scored)
+    if dets is not None:
+        from .bound import bound_notes
+        table["bound_note"] = bound_notes(table) if len(table) else pd.Series(dtype=object)
+    return scored, table
 
 
 def noise_source(scored: pd.DataFrame) -> str:

@@ -64,7 +64,7 @@ class Column:
         return _SHOW[self.kind](v)
 
 
-_SHOW = {"text": str, "num": str, "int": fmt_int, "mm": fmt_mm, "pct": fmt_pct,
+_SHOW = {"text": lambda v: "" if isinstance(v, float) and v != v else str(v), "num": str, "int": fmt_int, "mm": fmt_mm, "pct": fmt_pct,
          "eff": fmt_num, "ms": fmt_sig, "hash": lambda v: short_hash(str(v))}
 
 COLUMNS: dict[str, Column] = {c.key: c for c in (
@@ -75,13 +75,14 @@ COLUMNS: dict[str, Column] = {c.key: c for c in (
     Column("rmse_3d_m", "RMSE_3D", "mm"), Column("rmse_eq2_3d_m", "RMSE_3D eq.2", "mm"),
     Column("n_no_estimate", "no estimate", "int"), Column("median_m", "median", "mm"), Column("p90_m", "p90", "mm"),
     Column("max_m", "max", "mm"), Column("crlb_rmse_3d_m", "CRLB_3D", "mm"),
-    Column("efficiency", "efficiency", "eff"), Column("bias_rmse_3d_m", "bias", "mm"),
+    Column("efficiency", "efficiency", "eff"), Column("bound_note", "bound", "text"),
+    Column("bias_rmse_3d_m", "bias", "mm"),
     Column("median_time_ms", "time (ms)", "ms"),
     Column("package_version", "version", "text"), Column("dataset_hash", "dataset", "hash"),
 )}
 
 LEADERBOARD_KEYS = ("rank", "solver", "led_count", "rmse_3d_m", "rmse_x_m", "rmse_y_m", "rmse_z_m",
-                    "median_m", "p90_m", "fail_rate", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency", "bias_rmse_3d_m",
+                    "median_m", "p90_m", "fail_rate", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency", "bound_note", "bias_rmse_3d_m",
                     "median_time_ms", "package_version", "dataset_hash")
 PAGE_KEYS = ("scene", *LEADERBOARD_KEYS)
 SUMMARY_METRICS = ("n_frames", "fail_rate", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m",
