@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..photometry import ToneCurve
 from .background import Frame, clip_level
 from .diskfit import (DiskFit, coverage, disk_mask, edge_distance, ellipse_init, filled_hull,
                       fit_disk, fit_gradient, halo_profile, line_weights, per_line)
@@ -164,11 +165,17 @@ def common_axis(blobs: list[BlobImage]) -> int:
 
 # -------------------------------------------------------------------------------- one blob
 def measure_blob(b: BlobImage, axis: int, photo: bool, sat_level: float, aspect: float,
-                 fast: bool, params: DetectParams, gradient: bool = False) -> Measured:
-    """A blob's centroid, size, flux and line profile (see the module docstring); with
-    ``gradient``, also the centroid's derivative by each pixel (:func:`centroid_gradient`)."""
+                 fast: bool, params: DetectParams, tone: ToneCurve | None = None,
+                 gradient: bool = False) -> Measured:
+    """A blob's centroid, size, flux and line profile (see the module docstring).  ``tone``: the
+    image's tone curve, undone for the flux (its background too) when the image is not linear.
+    ``gradient``: also the centroid's derivative by each pixel (:func:`centroid_gradient`)."""
     c, I, sat = b.crop, b.I, b.sat
-    flux = float(I[c.dil].sum())
+    if tone is None:
+        flux = float(I[c.dil].sum())
+    else:
+        lit = c.sub[c.dil]
+        flux = float((tone(lit) - tone(lit - I[c.dil])).sum())
     um, vm = _weighted_centroid(I, c.m, c.dil)
     init, edge = _start(I, c.m, c.dil, sat, axis, photo, params)
     band = None if edge else _big_blob_band(I, c.dil, b.region, init, params)
@@ -322,7 +329,7 @@ def _line_profile(I, sat, fit: DiskFit, axis: int, edge: bool, pieces: int, para
 
 
 def measure_blobs(fr: Frame, crops: list[Crop], sat_level: float, aspect: float, fast: bool,
-                  params: DetectParams, axis: int | None = None,
+                  params: DetectParams, tone: ToneCurve | None = None, axis: int | None = None,
                   axis_out: dict | None = None, gradient: bool = False) -> list[Measured]:
     """Every blob's measurement, the stripe axis of those that cannot tell their own taken from
     the others (or ``axis``: a crop's, its whole frame's; ``axis_out["axis"]`` receives it)."""
@@ -331,4 +338,4 @@ def measure_blobs(fr: Frame, crops: list[Crop], sat_level: float, aspect: float,
     if axis_out is not None:
         axis_out["axis"] = consensus
     return [measure_blob(b, consensus if b.axis is None else b.axis, fr.photo, sat_level, aspect,
-                         fast, params, gradient) for b in prepared]
+                         fast, params, tone, gradient) for b in prepared]
