@@ -1,15 +1,17 @@
-"""The performance harness: ``python -m benchmarks [solvers|render|motion|detect|evaluate|cost|budget] [ARGS...]``.
+"""The performance harness: ``python -m benchmarks [solvers|render|motion|detect|evaluate|cost|budget|noise] [ARGS...]``.
 
 Each harness measures the candidate and its reference side by side in one run and prints a table
 with ratios; no test asserts a timing.  With no argument, all run with their defaults.
 """
 import sys
 
-from . import bench_detect, bench_evaluate, bench_solvers, budget_cost, motion_speed, render_speed, task_cost
+from . import (bench_detect, bench_evaluate, bench_solvers, budget_cost, centroid_noise_cost, motion_speed,
+               render_speed, task_cost)
 
 HARNESSES = {"solvers": bench_solvers.main, "render": render_speed.main, "motion": motion_speed.main,
              "detect": bench_detect.main,
-             "evaluate": bench_evaluate.main, "cost": task_cost.main, "budget": budget_cost.main}
+             "evaluate": bench_evaluate.main, "cost": task_cost.main, "budget": budget_cost.main,
+             "noise": centroid_noise_cost.main}
 
 
 def main(argv: list[str]) -> int:
