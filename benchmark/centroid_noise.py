@@ -38,9 +38,14 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
    prediction G ε_k for the same pixels: ``cov = cov_lin + cov(centroids) − cov(predictions)`` and
    the bias from the mean of ``centroid − prediction``.  That is an unbiased estimate of the
    detector's full covariance (the prediction is a control variate of known covariance) whose
-   error is that of the nonlinear part alone: 16 exposures measure σ to some 3–7 % (ci-small,
-   against 200 plain exposures: tests/test_centroid_noise.py), which plain sampling would need
-   100–250 exposures for.
+   error is that of the nonlinear part alone.  On ci-small (pose 0, 13 blobs, against 200 plain
+   exposures, whose own error is 5 %) 8 exposures measure σ to about 4 % per blob, as well as
+   some 150 plain exposures would (tests/test_centroid_noise.py).
+
+   Cost (``python -m benchmarks noise``, this machine, shared): the render per pose goes from
+   12.5 s to 15.9 s on ci-small (1.27×; 200 plain exposures: 4.4×) and from 24.5 s to 36.8 s on
+   paper-sim (1.50×; 200 plain exposures: some 17×, from 20 of them at 2.6×).  What remains is
+   the 8 exposures' detection, half of it the disk fits' LM.
 
 An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive: such
 a frame is measured over :data:`EXPOSURES` plain exposures (none of the default scenes has one).
@@ -73,8 +78,8 @@ from .seeds import rng
 
 #: plain exposures per frame (an ISP's output): a σ is then good to 1/sqrt(2 (K − 1)), 5 %
 EXPOSURES = 200
-#: exposures beside the first-order model (:func:`control_stats`)
-CONTROL_EXPOSURES = 16
+#: exposures beside the first-order model (:func:`control_stats`): σ to about 4 % (module docstring)
+CONTROL_EXPOSURES = 8
 ENV = "OCCBENCH_CENTROID_EXPOSURES"
 #: a blob detected in fewer of the exposures than this fraction has no statistics (NaN)
 MIN_DETECTED = 0.5

@@ -322,15 +322,17 @@ def test_gradient_is_the_detectors_derivative(ci_exposures):
 
 
 def test_control_variate_matches_plain_monte_carlo(ci_exposures):
-    """The table's method (the first-order model and 16 exposures) against 200 plain exposures:
+    """The table's method (the first-order model and CONTROL_EXPOSURES exposures) against 200
+    plain exposures:
     the ratio of the σ's, pooled over the frame's blobs and axes, is 1 within 3 standard errors of
     that mean (the plain σ's own error, 1/sqrt(2·199) = 5 %, and the method's); the first-order
     model alone misses part of the noise (a pixel crossing the threshold changes the pixels
     fitted), which the exposures put back."""
     c = ci_exposures
+    K = cn.CONTROL_EXPOSURES
     plain = np.stack([np.sqrt(np.diag(np.cov(c.meas[:, j].T))) for j in range(len(c.fn.ids))])
     cv = np.array([[st["sigma_u_px"], st["sigma_v_px"]] for st in
-                   (cn.control_stats(c.cov[j], c.mean[j], c.meas[:16, j], c.pred[:16, j], (0, 0))
+                   (cn.control_stats(c.cov[j], c.mean[j], c.meas[:K, j], c.pred[:K, j], (0, 0))
                     for j in range(len(c.fn.ids)))])
     lin = np.sqrt(np.stack([np.diag(S) for S in c.cov]))
     r = (cv / plain).ravel()
@@ -338,7 +340,7 @@ def test_control_variate_matches_plain_monte_carlo(ci_exposures):
     assert abs(r.mean() - 1) <= 3 * se and se < 0.05, f"σ ratio {r.mean():.3f} ± {se:.3f}: {np.round(r, 3)}"
     assert (lin / plain).mean() < r.mean()
     # the render's rows are these statistics (the same seeds)
-    rows = cn.measure_frame(c.scene, c.sensor, c.fr, c.rad, c.img, b"", exposures=16)
+    rows = cn.measure_frame(c.scene, c.sensor, c.fr, c.rad, c.img, b"", exposures=K)
     got = {r_["led_id"]: r_ for r_ in rows}
     for j, lid in enumerate(c.fn.ids):
         assert got[lid]["sigma_u_px"] == pytest.approx(cv[j, 0], rel=1e-9)
@@ -347,17 +349,17 @@ def test_control_variate_matches_plain_monte_carlo(ci_exposures):
 # ------------------------------------------------------------------ the ML solve at the bound
 @needs_kernel
 def test_ml_solve_sits_at_the_bound(ci_exposures):
-    """The bound from the table's covariances (the first-order model and the render's 16
-    exposures); T = 200 other exposures of the same frame, each detected and solved by maximum
+    """The bound from the table's covariances (the first-order model and the render's
+    CONTROL_EXPOSURES exposures); T = 200 other exposures of the same frame, each detected and solved by maximum
     likelihood from the true pose, give a position covariance whose trace must be within 3 s.e.
     of the bound's or above it, and efficiency ≥ 0.8.
 
     The s.e. of the ratio trace(ML) / trace(bound) combines both estimates' sampling errors (from a
-    bootstrap over the trials and over the 16 exposures: for Gaussian errors about
+    bootstrap over the trials and over those exposures: for Gaussian errors about
     sqrt(2 tr Σ² / (T − 1)) / tr Σ for the ML trace, ≤ 10 % at T = 200)."""
     c = ci_exposures
     scene, fn, fr = c.scene, c.fn, c.fr
-    T, K = 200, 16
+    T, K = 200, cn.CONTROL_EXPOSURES
     trial = np.stack([fn.centroids(fn.exposure(c.rad, rng(scene.seed, "ml-check", fr.frame_id, t)))
                       for t in range(T)])
     assert np.isfinite(trial).all()
@@ -390,6 +392,7 @@ def test_ml_solve_sits_at_the_bound(ci_exposures):
     se = float(np.std(boots))
     msg = (f"trace ML {ml:.3e} m², bound {b:.3e} m², ratio {ratio:.3f} ± {se:.3f}; "
            f"efficiency {math.sqrt(1 / ratio):.3f}")
+    print(msg)
     assert ratio >= 1 - 3 * se, msg
     assert math.sqrt(1 / ratio) >= 0.8, msg
     assert se < 0.2, msg
