@@ -72,7 +72,10 @@ def plan_budget(scene: Scene) -> list[tuple[str, tuple[str, ...], tuple[str, ...
 
 def derive_dataset(base: Path, scene: Scene, out: Path) -> Path:
     """The dataset of ``scene`` (whose render-side errors are ``base``'s), made without rendering:
-    ``base``'s images (verified) hard-linked, every other file written from ``scene``."""
+    ``base``'s images (verified) and centroid-noise table hard-linked, every other file written
+    from ``scene``.  (The table is a function of the radiance and the true world, which the
+    solver-side sources leave as they are.)"""
+    from .centroid_noise import TABLE as NOISE_TABLE
     from .dataset import DatasetWriter, open_dataset
     from .pipeline import plan, write_tables
 
@@ -80,8 +83,10 @@ def derive_dataset(base: Path, scene: Scene, out: Path) -> Path:
     writer = DatasetWriter(out, scene, resume=True)
     frames = plan(scene)
     for rel, entry in src.manifest["files"].items():
-        if rel.startswith(("images/", "layers/")) and not writer.done(rel):
+        if (rel.startswith(("images/", "layers/")) or rel == NOISE_TABLE) and not writer.done(rel):
             writer.adopt(rel, base / rel, entry)
+    if "centroid_noise" in src.manifest.get("meta", {}):
+        writer.manifest["meta"]["centroid_noise"] = src.manifest["meta"]["centroid_noise"]
     write_tables(writer, scene, frames)
     writer.commit("complete", poses=len({fr.pose.pose_id for fr in frames}), derived_from=str(base))
     return out
