@@ -5,8 +5,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 os.chdir(ROOT)  # scene paths in tests are relative to the repository
-# Every test render measures each blob's centroid noise; a few exposures exercise that path at a
-# fraction of the default's cost (tests that check the measurement choose their own number).
+# Every test render measures each blob's centroid noise; 8 exposures (a raw frame's default; an
+# ISP's output would take 200) keep that cheap (tests that check the measurement choose their own).
 os.environ.setdefault("OCCBENCH_CENTROID_EXPOSURES", "8")
 
 
