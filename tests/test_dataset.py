@@ -2,7 +2,6 @@
 import json
 import os
 
-import pandas as pd
 import pytest
 
 from benchmark.dataset import (DatasetError, DatasetWriter, atomic_write, open_dataset, read_table,

@@ -70,7 +70,7 @@ def test_stripes_do_not_bias_centroids(ci):
     and the striped centroid equals the unstriped one to 0.03 px (median)."""
     sc, cam, ps, layers = ci
     sen = S.Sensor.from_spec(sc.camera)
-    r_plain, r_mod, r_noisy, shift = [], [], [], []
+    r_mod, r_noisy, shift = [], [], []
     for p, lay in zip(ps, layers):
         exp = projected_centres(sc, p, cam)
         plain = D.detect(lay.ambient + sum(lay.leds.values()), cam, led_map(sc), expected=exp)

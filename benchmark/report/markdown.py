@@ -37,8 +37,11 @@ def table_md(cols: Sequence[Column], rows: Sequence, *, units: bool) -> str:
 
 # ------------------------------------------------------------------------------- summary.md
 def metrics_md(m: pd.DataFrame, first: str, first_label: str) -> str:
-    """A metrics table by ``('solver', first)``; ``first_label`` heads the ``first`` column."""
-    cols = [COLUMNS["solver"], Column(first, first_label, "num"), *columns(SUMMARY_METRICS)]
+    """A metrics table by ``('solver', first)``; ``first_label`` heads the ``first`` column.  The
+    optional metrics (the cut-LED ones: only where the detections say which blobs are cut) are
+    shown where ``m`` has them."""
+    cols = [COLUMNS["solver"], Column(first, first_label, "num"),
+            *(c for c in columns(SUMMARY_METRICS) if c.key in m.columns)]
     return table_md(cols, [r for _, r in m.iterrows()], units=True)
 
 

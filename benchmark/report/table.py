@@ -85,12 +85,13 @@ COLUMNS: dict[str, Column] = {c.key: c for c in (
 )}
 
 LEADERBOARD_KEYS = ("rank", "solver", "led_count", "rmse_3d_m", "rmse_x_m", "rmse_y_m", "rmse_z_m",
-                    "median_m", "p90_m", "fail_rate", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency", "bound_note", "bias_rmse_3d_m",
-                    "median_time_ms", "package_version", "dataset_hash")
+                    "median_m", "p90_m", "fail_rate", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m",
+                    "efficiency", "bound_note", "bias_rmse_3d_m", "median_time_ms", "package_version",
+                    "dataset_hash")
 PAGE_KEYS = ("scene", *LEADERBOARD_KEYS)
 SUMMARY_METRICS = ("n_frames", "fail_rate", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m",
                    "p90_m", "max_m", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency",
-                   "bias_rmse_3d_m", "median_time_ms")
+                   "bias_rmse_3d_m", "n_cut_frames", "rmse_3d_uncut_m", "median_time_ms")
 
 _ROW_IDENTITY = ("scene", "rank", "solver", "led_count", "package_version", "dataset_hash")
 ROW_METRICS = tuple(dict.fromkeys(
