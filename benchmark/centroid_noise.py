@@ -48,7 +48,9 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
    the 8 exposures' detection, half of it the disk fits' LM.
 
 An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive: such
-a frame is measured over :data:`EXPOSURES` plain exposures (none of the default scenes has one).
+a frame is measured over :data:`ISP_EXPOSURES` plain exposures, each LED's covariance pooled over
+the frames of its pose (:func:`pool_pose`; paper-exp-realistic and the other photo scenes).  200
+plain exposures per frame cost 41× paper-exp-realistic's render; 16 pooled cost about 3.6×.
 ``OCCBENCH_CENTROID_EXPOSURES`` sets the number of exposures of either method (the dataset's
 manifest records it in ``meta.centroid_noise``, with a hash of this code: the table is its own
 product, so that a dataset rendered before it existed, or by other code of it, is completed by a
@@ -76,8 +78,11 @@ from .occluders import occluded
 from .scene import Scene
 from .seeds import rng
 
-#: plain exposures per frame (an ISP's output): a σ is then good to 1/sqrt(2 (K − 1)), 5 %
+#: plain exposures (an ISP's output): a σ is then good to 1/sqrt(2 (K − 1)), 5 %
 EXPOSURES = 200
+#: ... per frame of a photo pipeline, pooled per LED over its pose's frames (:func:`pool_pose`):
+#: 200 per frame cost 41x paper-exp-realistic's render (``python -m benchmarks noise``)
+ISP_EXPOSURES = 16
 #: exposures beside the first-order model (:func:`control_stats`): σ to about 4 % (module docstring)
 CONTROL_EXPOSURES = 8
 ENV = "OCCBENCH_CENTROID_EXPOSURES"
@@ -253,11 +258,11 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     written (the detector's frame levels come from the image as a reader decodes it).
     ``exposures``: that many exposures (default :func:`exposure_count`, else
     :data:`CONTROL_EXPOSURES` beside the first-order model where :func:`linearised`, else
-    :data:`EXPOSURES` alone)."""
+    :data:`ISP_EXPOSURES` alone, pooled over the pose by :func:`pool_pose`)."""
     from .sensor import decode
     linear = linearised(scene.camera.sensor)
     K = exposure_count() if exposures is None else int(exposures)
-    K = K if K is not None else CONTROL_EXPOSURES if linear else EXPOSURES
+    K = K if K is not None else CONTROL_EXPOSURES if linear else ISP_EXPOSURES
     image = dn if dn.ndim == 2 and scene.camera.sensor.output != "jpeg" else decode(data)
     fn = FrameNoise(scene, sensor, frame.pose, frame.active, image)
     centres = [fn.expected[i] for i in fn.ids]
@@ -343,14 +348,44 @@ def blob_stats(xy: np.ndarray, centre: tuple[float, float]) -> dict:
                 bias_v_px=float(m[1] - centre[1]), n_exposures=n)
 
 
+def pool_pose(rows_: list[dict]) -> list[dict]:
+    """A photo pipeline's rows of one pose with each LED's covariance pooled over the pose's
+    frames: ``Σ (n_f − 1) S_f / Σ (n_f − 1)`` over the frames f that detected it (each frame keeps
+    its own bias).  The frames of a pose see each LED from the same place through the same lens,
+    so its blob is the same up to the stripes' phase and its neighbours' glow; pooling trades that
+    small difference for a σ good to 1/sqrt(2 Σ (n_f − 1)) (7 frames of 16 exposures: 3 %;
+    an LED lit in one frame only: 18 %)."""
+    acc: dict[int, list] = {}
+    for r in rows_:
+        if r["n_exposures"] >= 3 and np.isfinite(r["sigma_u_px"]):
+            su, sv, c = r["sigma_u_px"], r["sigma_v_px"], r["rho"] * r["sigma_u_px"] * r["sigma_v_px"]
+            a = acc.setdefault(int(r["led_id"]), [np.zeros((2, 2)), 0])
+            a[0] += (r["n_exposures"] - 1) * np.array([[su * su, c], [c, sv * sv]])
+            a[1] += r["n_exposures"] - 1
+    out = []
+    for r in rows_:
+        a = acc.get(int(r["led_id"]))
+        if a is None or not np.isfinite(r["sigma_u_px"]):
+            out.append(r)
+            continue
+        S = a[0] / a[1]
+        su, sv = math.sqrt(S[0, 0]), math.sqrt(S[1, 1])
+        out.append({**r, "sigma_u_px": su, "sigma_v_px": sv,
+                    "rho": float(S[0, 1] / (su * sv)) if su > 0 and sv > 0 else 0.0})
+    return out
+
+
 def part_bytes(rows_: list[dict]) -> bytes:
     from .dataset import csv_bytes
     return csv_bytes(pd.DataFrame(rows_, columns=COLUMNS))
 
 
-def pose_part(pose_id: int, rows_: list[dict]) -> dict[str, bytes]:
+def pose_part(pose_id: int, rows_: list[dict], spec=None) -> dict[str, bytes]:
     """The work file of one pose's rows, as a render task returns it ({name: bytes}): the one
-    place that names and encodes a pose's part."""
+    place that names and encodes a pose's part.  ``spec``: the sensor's spec; a photo pipeline's
+    covariances are pooled over the pose first (:func:`pool_pose`)."""
+    if spec is not None and not linearised(spec):
+        rows_ = pool_pose(rows_)
     return {part_name(pose_id): part_bytes(rows_)}
 
 

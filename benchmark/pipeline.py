@@ -226,7 +226,8 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
             done = list(pool.map(frame, frames))
     out = {fr.image: data for fr, (data, _) in zip(frames, done)}
     if measure:
-        out.update(centroid_noise.pose_part(pose.pose_id, [r for _, rows in done for r in rows]))
+        out.update(centroid_noise.pose_part(pose.pose_id, [r for _, rows in done for r in rows],
+                                            scene.camera.sensor))
     if keep_layers:
         base = f"layers/pose_{pose.pose_id:04d}"
         out[f"{base}/ambient.exr"] = exr_bytes(layers.ambient)

@@ -422,3 +422,28 @@ def test_a_dataset_without_the_table_gets_it_on_resume(tmp_path, caplog):
     pd.testing.assert_frame_equal(first, again)
     assert {k: (out / k).stat().st_mtime_ns for k in images} == images
     assert not list((out / "truth").glob(".centroid_noise*"))
+
+
+def test_a_photo_pipelines_covariance_is_pooled_over_the_pose_by_degrees_of_freedom():
+    from benchmark.centroid_noise import pool_pose
+    g = np.random.default_rng(5)
+    C = np.array([[0.04, 0.01], [0.01, 0.09]])
+    rows_, samples = [], []
+    for f, n in enumerate((16, 8, 5)):                          # three frames, one LED
+        x = g.multivariate_normal([10.0 + f, 20.0], C, n)
+        samples.append(x - x.mean(0))
+        S = np.cov(x.T, ddof=1)
+        rows_.append(dict(frame_id=f, led_id=3, sigma_u_px=np.sqrt(S[0, 0]), sigma_v_px=np.sqrt(S[1, 1]),
+                          rho=S[0, 1] / np.sqrt(S[0, 0] * S[1, 1]), bias_u_px=0.1 * f, bias_v_px=0.0,
+                          n_exposures=n))
+    rows_.append(dict(frame_id=0, led_id=4, sigma_u_px=np.nan, sigma_v_px=np.nan, rho=np.nan,
+                      bias_u_px=np.nan, bias_v_px=np.nan, n_exposures=0))
+    pooled = pool_pose(rows_)
+    d = np.vstack(samples)
+    S = d.T @ d / (len(d) - 3)                                  # the pooled within-frame covariance
+    for r, before in zip(pooled[:3], rows_):
+        assert r["sigma_u_px"] == pytest.approx(np.sqrt(S[0, 0]), rel=1e-9)
+        assert r["sigma_v_px"] == pytest.approx(np.sqrt(S[1, 1]), rel=1e-9)
+        assert r["rho"] == pytest.approx(S[0, 1] / np.sqrt(S[0, 0] * S[1, 1]), rel=1e-9)
+        assert r["bias_u_px"] == before["bias_u_px"] and r["n_exposures"] == before["n_exposures"]
+    assert np.isnan(pooled[3]["sigma_u_px"])
