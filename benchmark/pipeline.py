@@ -161,6 +161,7 @@ render_times = StageTimes()
 def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
                        keep_layers: bool = False) -> dict[str, bytes]:
     """One task: render a pose's layers, compose and expose each of its frames. Returns files."""
+    from .optics import apply_to_layers
     from .render import exr_bytes, render_pose, setup_variant
 
     setup_variant(scene.render.variant)
@@ -168,6 +169,7 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
     tune_malloc()
     cam = scene_camera(scene)
     layers = render_pose(scene, cam, pose)
+    layers = apply_to_layers(layers, scene.camera.optics, scene.render.scale)   # the lens's PSF
     sensor = Sensor.from_spec(scene.camera, scene.render.scale)
     sensor.electron_map, sensor.dsnu_map                 # the fixed maps, once, before the threads
 

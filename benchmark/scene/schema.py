@@ -12,6 +12,7 @@ from typing import Annotated, ClassVar, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_serializer, model_validator
 
+from ..optics import Optics
 from .checks import check_scene
 from .layouts import positions_xy
 from .limits import MAX_FLUX_LM, MAX_LEDS, MAX_PIXELS, MAX_POSES, MIN_LED_RADIUS_M, ROOM_SIDE_M
@@ -325,7 +326,7 @@ class SensorSpec(Strict):
     white_balance: tuple[PosFloat, PosFloat, PosFloat] = (1.0, 1.0, 1.0)
 
 
-class CameraSpec(Strict):
+class CameraSpec(Extensible):
     name: str
     resolution_px: tuple[Annotated[int, Field(ge=8)], Annotated[int, Field(ge=8)]]
     pixel_size_mm: tuple[PosFloat, PosFloat]
@@ -333,6 +334,9 @@ class CameraSpec(Strict):
     principal_point_px: tuple[Float, Float] | None = None
     distortion: Distortion = Distortion()
     sensor: SensorSpec = SensorSpec()
+    optics: Optics | None = None            # the lens's PSF (benchmark.optics); none by default
+
+    _omit: ClassVar[tuple[str, ...]] = ("optics",)
 
     @model_validator(mode="after")
     def _check(self) -> "CameraSpec":
