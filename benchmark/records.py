@@ -24,6 +24,7 @@ class Detections:
     saturated: np.ndarray    # (N,) bool: the blob has clipped pixels
     confidence: np.ndarray | None = None     # (N,) id confidence in [0, 1]
     frequency_hz: np.ndarray | None = None   # (N,) decoded frequency, where frequency ids are used
+    frequency_sigma_hz: np.ndarray | None = None   # (N,) its 1σ (NaN where the decoder gives none)
 
     def __len__(self) -> int:
         return len(self.led_id)
@@ -35,12 +36,13 @@ class Detections:
     def take(self, idx: np.ndarray) -> "Detections":
         pick = lambda a: None if a is None else np.asarray(a)[idx]  # noqa: E731
         return Detections(self.led_id[idx], self.u[idx], self.v[idx], self.area[idx], self.flux[idx],
-                          self.saturated[idx], pick(self.confidence), pick(self.frequency_hz))
+                          self.saturated[idx], pick(self.confidence), pick(self.frequency_hz),
+                          pick(self.frequency_sigma_hz))
 
     @classmethod
     def empty(cls) -> "Detections":
         z = np.zeros(0)
-        return cls(np.zeros(0, dtype=int), z, z, z, z, np.zeros(0, dtype=bool), z, z)
+        return cls(np.zeros(0, dtype=int), z, z, z, z, np.zeros(0, dtype=bool), z, z, z)
 
     @classmethod
     def from_points(cls, led_id, uv, flux=None) -> "Detections":

@@ -231,7 +231,7 @@ def test_detect_file(tmp_path, ci):
     write_inputs(tmp_path, sc, cam)
     df = D.detect_file(tmp_path / "img.png", tmp_path / "camera.json", tmp_path / "leds.csv")
     assert list(df.columns) == ["led_id", "u_px", "v_px", "area_px", "flux", "saturated",
-                                "confidence", "frequency_hz"]
+                                "confidence", "frequency_hz", "frequency_sigma_hz"]
     exp = projected_centres(sc, ps[0], cam)
     assert sorted(df.led_id.tolist()) == sorted(exp)
     for _, row in df.iterrows():

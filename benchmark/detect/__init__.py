@@ -117,8 +117,10 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     found = measure_blobs(fr, crops, saturation_level(fr, crops, params), aspect, fast, params)
     if mode == "oracle":
         return _detections(found, *oracle_ids(found, expected, gate_px), None)
-    ids, conf, fhz = decoded_ids(found, leds, row_time, modulation)
-    return _detections(found, ids, conf, fhz if (frequencies(leds) > 0).any() else None)
+    ids, conf, fhz, fsig = decoded_ids(found, leds, row_time, modulation, fr)
+    if not (frequencies(leds) > 0).any():
+        fhz = fsig = None
+    return _detections(found, ids, conf, fhz, fsig)
 
 
 def _mode(mode: str | None, expected) -> str:
@@ -130,10 +132,10 @@ def _mode(mode: str | None, expected) -> str:
 
 
 def _detections(found: list[Measured], ids: np.ndarray, conf: np.ndarray,
-                fhz: np.ndarray | None) -> Detections:
+                fhz: np.ndarray | None, fsig: np.ndarray | None = None) -> Detections:
     return Detections(ids, np.asarray([m.u for m in found]), np.asarray([m.v for m in found]),
                       np.asarray([m.area for m in found]), np.asarray([m.flux for m in found]),
-                      np.asarray([m.saturated for m in found], dtype=bool), conf, fhz)
+                      np.asarray([m.saturated for m in found], dtype=bool), conf, fhz, fsig)
 
 
 # ---------------------------------------------------------------------------------- files (CLI)
@@ -152,7 +154,7 @@ def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decode
     """``occbench detect``: an image file + camera.json + leds.csv → one row per LED found.
 
     Columns ``led_id, u_px, v_px, area_px, flux, saturated, confidence`` and, for frequency ids,
-    ``frequency_hz``.  Bad files raise :class:`~benchmark.errors.DetectError` with one line naming
+    ``frequency_hz`` and its 1σ ``frequency_sigma_hz`` (empty where the decoder gives none).  Bad files raise :class:`~benchmark.errors.DetectError` with one line naming
     the file and the problem.  The readers' notes are dropped: :func:`read_inputs` gives them.
     """
     inputs = read_inputs(image_path, camera_json_path, leds_csv_path)
@@ -169,6 +171,8 @@ def detections_frame(det: Detections):
          "confidence": det.confidence if det.confidence is not None else np.ones(len(det))}
     if det.frequency_hz is not None:
         d["frequency_hz"] = det.frequency_hz
+    if det.frequency_sigma_hz is not None:
+        d["frequency_sigma_hz"] = det.frequency_sigma_hz
     return pd.DataFrame(d)
 
 

@@ -5,16 +5,21 @@ centre within a gate, one blob per LED (Hungarian assignment), the rest −1.  `
 (:func:`decoded_ids`): a striped blob's line profile is turned into an id with a confidence by
 :func:`benchmark.occ.decode_frequency` (the LED map's frequencies) or, for OOK packets,
 :func:`benchmark.occ.decode_ook`; an id claimed by two blobs goes to the more confident one.
+A small bulb (its disk spans under three periods of the highest frequency: a phone photo's
+clipped core) is decoded from its core and glow (:func:`benchmark.bulbs.decode_bulb`), and from
+its disk's profile as above when that gives no id.
 """
 from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ..bulbs import decode_bulb, few_periods, glow_crop_box
 from ..errors import DetectError
 from ..geometry import LedMap
-from ..occ import decode_frequency, decode_ook
+from ..occ import FrequencyDecode, decode_frequency, decode_ook
 from ..scene import ModOok
+from .background import Frame
 from .measure import Measured
 
 
@@ -93,13 +98,15 @@ def oracle_ids(found: list[Measured], expected: dict[int, tuple[float, float]] |
     return ids, conf
 
 
-def decoded_ids(found: list[Measured], leds: LedMap | None, row_time: float,
-                modulation=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(ids, confidences, decoded frequencies (NaN: none)) from the striped blobs' line profiles:
-    OOK packets when ``modulation`` is a :class:`benchmark.scene.ModOok`, else the LED map's
-    frequencies; one blob per LED, the most confident."""
+def decoded_ids(found: list[Measured], leds: LedMap | None, row_time: float, modulation=None,
+                fr: Frame | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(ids, confidences, decoded frequencies, their 1σ (NaN: none)) from the striped blobs' line
+    profiles: OOK packets when ``modulation`` is a :class:`benchmark.scene.ModOok`, else the LED
+    map's frequencies (a small bulb's from its core and glow in ``fr``, the frame, where given);
+    one blob per LED, the most confident."""
     n = len(found)
-    ids, conf, fhz = np.full(n, -1, dtype=int), np.zeros(n), np.full(n, np.nan)
+    ids, conf = np.full(n, -1, dtype=int), np.zeros(n)
+    fhz, fsig = np.full(n, np.nan), np.full(n, np.nan)
     freqs = frequencies(leds)
     fpos = freqs[freqs > 0]
     if isinstance(modulation, ModOok):
@@ -115,12 +122,26 @@ def decoded_ids(found: list[Measured], leds: LedMap | None, row_time: float,
         for k, m in enumerate(found):
             if m.profile is None:
                 continue
-            res = decode_frequency(m.profile, m.weights, row_time, fpos)
-            fhz[k] = res.frequency_hz
+            res = _decode_frequency(m, fr, row_time, fpos)
+            fhz[k], fsig[k] = res.frequency_hz, res.frequency_sigma_hz
             if res.index >= 0:
                 ids[k], conf[k] = int(cand_ids[res.index]), res.confidence
     _one_blob_per_led(ids, conf)
-    return ids, conf, fhz
+    return ids, conf, fhz, fsig
+
+
+def _decode_frequency(m: Measured, fr: Frame | None, row_time: float, fpos: np.ndarray) -> FrequencyDecode:
+    """A small bulb's frequency from its core and glow; the disk profile's when the bulb is big
+    or the glow gives no id."""
+    if fr is not None and m.disk is not None and few_periods(m.disk, m.axis, row_time, fpos):
+        y0, y1, x0, x1 = glow_crop_box(m.disk, (fr.H, fr.W))
+        crop = fr.gray(y0, y1, x0, x1).astype(np.float64)
+        sat = crop + fr.black >= (np.inf if fr.saturation_dn is None else fr.saturation_dn - 0.5)
+        u, v = m.disk[:2]
+        res = decode_bulb(crop, sat, (u - x0, v - y0, *m.disk[2:]), m.axis, fr.sigma_px, row_time, fpos)
+        if res.index >= 0:
+            return res
+    return decode_frequency(m.profile, m.weights, row_time, fpos)
 
 
 def _one_blob_per_led(ids: np.ndarray, conf: np.ndarray) -> None:

@@ -70,6 +70,7 @@ class Measured:
     axis: int
     striped: bool
     radius: float
+    disk: tuple | None = None   # the disk fit's ellipse (u, v, a, b, phi), frame pixels, if it converged
 
 
 def crop_blobs(fr: Frame, blobs: list[Blob]) -> list[Crop]:
@@ -182,8 +183,9 @@ def measure_blob(b: BlobImage, axis: int, photo: bool, sat_level: float, aspect:
         u, v = um, vm
         area = math.pi * fit.a * fit.b if fit.ok else c.area
         radius = math.sqrt(area / math.pi)
+    disk = (fit.u + c.x0, fit.v + c.y0, fit.a, fit.b, fit.phi) if fit.ok else None
     return Measured(u + c.x0, v + c.y0, float(area), flux, bool(sat.any()),
-                    prof if striped else None, dec_w, axis, striped, radius)
+                    prof if striped else None, dec_w, axis, striped, radius, disk)
 
 
 def _weighted_centroid(I: np.ndarray, m: np.ndarray, dil: np.ndarray) -> tuple[float, float]:

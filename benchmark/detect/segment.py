@@ -5,7 +5,10 @@ reach ``peak_min`` somewhere (noise that just crosses the threshold does not), t
 next to a bright one survive.  **Stripe merging**: a rolling shutter cuts a modulated LED into
 bands, so pieces whose extents overlap across the stripes and whose gap along them is shorter
 than the disk itself (and than the longest dark stripe the LED map's lowest frequency can make)
-are merged, greedily, closest first, as long as the union stays disk-sized.
+are merged, greedily, closest first, as long as the union stays disk-sized, or, given the image,
+up to ``MERGE_LONG_RATIO`` times as long as wide where the two face each other with chords of one
+outline (an elongated bulb, seen obliquely) or one is a dim band of the other's glow
+(:func:`_faces_chords`).
 
 **Regions of interest** (a big mono raw frame): the lit and bright pixels are reduced to 8 × 8
 blocks (one compare and a 64-bit "any" per block), the block components that could interact in
@@ -57,7 +60,7 @@ def segment(img: np.ndarray, threshold: float, aspect: float = 1.0,
     if len(stats) > params.max_components:
         keep = np.argsort(-stats[:, 4])[:params.max_components]
         stats, comp = stats[keep], comp[keep]
-    groups = _merge_pieces(stats, aspect, max_gap_lines)
+    groups = _merge_pieces(stats, aspect, max_gap_lines, img, threshold)
     blobs = []
     for g in groups:
         st = stats[g]
@@ -99,18 +102,31 @@ def _bright_or_near(img: np.ndarray, labels: np.ndarray, stats: np.ndarray, comp
     return keep
 
 
-def _merge_pieces(stats: np.ndarray, aspect: float, max_gap_lines: float | None) -> list[list[int]]:
+MERGE_DISK_RATIO = 1.3       # a union this many times as long as wide (across the stripes) is a disk
+MERGE_LONG_RATIO = 4.0       # ... up to this, an elongated bulb if the pieces face with chords
+MERGE_GLOW_PEAK = 0.5        # ... or one peaks at most this fraction of the other (its glow)
+MERGE_CHORD_LEVEL = 0.5      # a line's chord: its pixels at this fraction of its brightest
+MERGE_FACE_LINES = 3
+MERGE_FACE_AGREE = 0.5       # ... their facing lines' widths agree to this ratio
+MERGE_FACE_WIDE = 0.6        # ... and one of them is this much of its piece's widest line
+
+
+def _merge_pieces(stats: np.ndarray, aspect: float, max_gap_lines: float | None,
+                  img: np.ndarray | None = None, threshold: float = 0.0) -> list[list[int]]:
     """Greedy merge of component bboxes (x, y, w, h) split by stripes (see the module docstring):
     the mergeable pair with the smallest gap first (the first such pair in index order on a tie),
     until no pair is mergeable.  Only the merged piece's gaps change at each step, so the pair
-    matrix is kept, with each row's smallest gap, and updated by one row and column."""
+    matrix is kept, with each row's smallest gap, and updated by one row and column.  With
+    ``img`` (the components' image, lit above ``threshold``) a union longer than a disk may merge
+    too, where :func:`_elongated_ok` says so; a pair refused stays refused until one of it grows."""
     n = len(stats)
     groups = [[i] for i in range(n)]
     box = stats[:, :4].astype(float).copy()          # x, y, w, h
     area = stats[:, 4].astype(float).copy()
     lim = np.inf if max_gap_lines is None else max_gap_lines + 1
+    ratio = MERGE_DISK_RATIO if img is None else MERGE_LONG_RATIO
     every = np.arange(n)
-    G = _gaps(box, area, every[:, None], every[None, :], aspect, lim)
+    G = _gaps(box, area, every[:, None], every[None, :], aspect, lim, ratio)
     G[every, every] = np.inf
     rowarg = np.argmin(G, axis=1) if n else every
     rowmin = G[every, rowarg]
@@ -120,6 +136,12 @@ def _merge_pieces(stats: np.ndarray, aspect: float, max_gap_lines: float | None)
         if not np.isfinite(rowmin[i]):
             break
         a, c = i, int(rowarg[i])                     # a < c: the first of a symmetric pair
+        if img is not None and not _elongated_ok(img, threshold, box, area, a, c, aspect, lim):
+            G[a, c] = G[c, a] = np.inf
+            for r in (a, c):
+                rowarg[r] = int(np.argmin(G[r]))
+                rowmin[r] = G[r, rowarg[r]]
+            continue
         nx0, ny0 = min(box[a, 0], box[c, 0]), min(box[a, 1], box[c, 1])
         nx1 = max(box[a, 0] + box[a, 2], box[c, 0] + box[c, 2])
         ny1 = max(box[a, 1] + box[a, 3], box[c, 1] + box[c, 3])
@@ -129,7 +151,7 @@ def _merge_pieces(stats: np.ndarray, aspect: float, max_gap_lines: float | None)
         groups[c] = []
         G[c, :] = G[:, c] = np.inf
         alive[c] = False
-        row = np.where(alive, _gaps(box, area, a, every, aspect, lim), np.inf)
+        row = np.where(alive, _gaps(box, area, a, every, aspect, lim, ratio), np.inf)
         row[a] = np.inf
         G[a, :] = G[:, a] = row
         # rows whose smallest gap was to a or c look again; the others compare their gap to a
@@ -145,11 +167,16 @@ def _merge_pieces(stats: np.ndarray, aspect: float, max_gap_lines: float | None)
 
 
 def _gaps(box: np.ndarray, area: np.ndarray, ia: np.ndarray, ib: np.ndarray, aspect: float,
-          lim: float) -> np.ndarray:
+          lim: float, ratio: float = MERGE_DISK_RATIO) -> np.ndarray:
     """The gap (lines) between pieces ``ia`` and ``ib`` (index arrays that broadcast) where they
     may merge, inf where they may not: stacked across the stripes (sharing columns for stripes
     across rows, rows for stripes across columns), closer than the disk is wide, their union
-    disk-sized and fairly filled."""
+    at most ``ratio`` times as long as wide (disk-sized) and fairly filled."""
+    return np.minimum(*_stacked_gaps(box, area, ia, ib, aspect, lim, ratio))
+
+
+def _stacked_gaps(box, area, ia, ib, aspect: float, lim: float, ratio: float):
+    """:func:`_gaps` for pieces stacked vertically (stripes across rows) and horizontally."""
     x0a, y0a, wa, ha = (box[ia, k] for k in range(4))
     x0b, y0b, wb, hb = (box[ib, k] for k in range(4))
     x1a, y1a, x1b, y1b = x0a + wa, y0a + ha, x0b + wb, y0b + hb
@@ -162,13 +189,70 @@ def _gaps(box: np.ndarray, area: np.ndarray, ia: np.ndarray, ib: np.ndarray, asp
     uy = np.maximum(y1a, y1b) - np.minimum(y0a, y0b)
     # stripes across rows: pieces stacked vertically, sharing columns
     rows = ((ov_x >= 0.5 * mw) & (gap_y <= np.minimum(1.2 * aspect * Wmax + 2, lim))
-            & (uy <= 1.3 * aspect * Wmax + 3))
+            & (uy <= ratio * aspect * Wmax + 3))
     cols = ((ov_y >= 0.5 * mh) & (gap_x <= np.minimum(1.2 / aspect * Hmax + 2, lim))
-            & (ux <= 1.3 / aspect * Hmax + 3))
+            & (ux <= ratio / aspect * Hmax + 3))
     # the lit pieces of a striped disk fill a fair part of their union's box
-    fill = (area[ia] + area[ib]) / np.maximum(ux * uy, 1.0)
-    ok = (rows | cols) & (fill >= 0.1)
-    return np.where(ok, np.minimum(np.where(rows, gap_y, np.inf), np.where(cols, gap_x, np.inf)), np.inf)
+    fill = (area[ia] + area[ib]) / np.maximum(ux * uy, 1.0) >= 0.1
+    return np.where(rows & fill, gap_y, np.inf), np.where(cols & fill, gap_x, np.inf)
+
+
+# ------------------------------------------------------------------ elongated bulbs, glow bands
+def _elongated_ok(img, threshold: float, box, area, a: int, c: int, aspect: float, lim: float) -> bool:
+    """Whether pieces ``a`` and ``c`` may merge: their union disk-sized, or, longer, the two facing
+    each other across the stripes with chords of one outline (:func:`_faces_chords`)."""
+    if np.isfinite(_gaps(box, area, a, c, aspect, lim, MERGE_DISK_RATIO)):
+        return True
+    rows, _ = _stacked_gaps(box, area, a, c, aspect, lim, MERGE_LONG_RATIO)
+    axis = 0 if np.isfinite(rows) else 1
+    first, second = (a, c) if box[a, 1 - axis] <= box[c, 1 - axis] else (c, a)
+    return _faces_chords(img, box[first], box[second], axis, threshold)
+
+
+def _chords(img: np.ndarray, lines: np.ndarray, lo: int, hi: int, axis: int, lit: float) -> np.ndarray:
+    """Each line's chord (px) across [lo, hi): its pixels at ``MERGE_CHORD_LEVEL`` of the line's
+    brightest or more (the line's own level: the stripes' modulation divides out, and so does a
+    band's dim first and last lines), 0 for a line whose brightest stays under ``lit``."""
+    out = np.zeros(len(lines))
+    n = img.shape[axis]
+    for k, ln in enumerate(lines):
+        if not 0 <= ln < n:
+            continue
+        row = img[ln, lo:hi] if axis == 0 else img[lo:hi, ln]
+        top = float(row.max()) if row.size else 0.0
+        if top >= lit:
+            idx = np.nonzero(row >= MERGE_CHORD_LEVEL * top)[0]
+            out[k] = idx[-1] - idx[0] + 1
+    return out
+
+
+def _faces_chords(img: np.ndarray, box_a, box_c, axis: int, lit: float) -> bool:
+    """Whether two pieces stacked across the stripes (a before c along the stripe axis) face
+    each other with chords of one outline.  Facing chords: the widest on the
+    ``MERGE_FACE_LINES`` lines each nearest the gap; one of them must be ``MERGE_FACE_WIDE`` of
+    its piece's widest (two bulbs face each other with the tips of both their caps), and they
+    must agree to ``MERGE_FACE_AGREE`` unless the narrower is a cap's widest (the outline narrows
+    on across the gap).  Or one is at most ``MERGE_GLOW_PEAK`` as bright as the other: a band of
+    its glow (striped like the bulb, its bright bands separate beyond the disk)."""
+    s0, sl, c0, cl = (1, 3, 0, 2) if axis == 0 else (0, 2, 1, 3)
+    lo = int(min(box_a[c0], box_c[c0]))
+    hi = int(max(box_a[c0] + box_a[cl], box_c[c0] + box_c[cl]))
+    wa = _chords(img, np.arange(int(box_a[s0]), int(box_a[s0] + box_a[sl])), lo, hi, axis, lit)
+    wc = _chords(img, np.arange(int(box_c[s0]), int(box_c[s0] + box_c[sl])), lo, hi, axis, lit)
+    if not (wa.max() > 0 and wc.max() > 0):
+        return False
+    pa, pc = (float(img[int(b[1]):int(b[1] + b[3]), int(b[0]):int(b[0] + b[2])].max()) for b in (box_a, box_c))
+    if min(pa, pc) <= MERGE_GLOW_PEAK * max(pa, pc):
+        return True        # a band of the other's glow (or a dim cap) beyond a dark stripe
+    fa, fc = wa[-MERGE_FACE_LINES:].max(), wc[:MERGE_FACE_LINES].max()
+    wide_a, wide_c = fa >= MERGE_FACE_WIDE * wa.max(), fc >= MERGE_FACE_WIDE * wc.max()
+    if not (wide_a or wide_c):
+        return False                               # two caps' tips
+    if min(fa, fc) >= MERGE_FACE_AGREE * max(fa, fc):
+        return True
+    # the narrower side a cap cut off by the last dark stripe (its facing line its widest: the
+    # outline narrows on across the gap, towards the tip)
+    return wide_a if fa < fc else wide_c
 
 
 # --------------------------------------------------------------------- regions of interest
