@@ -154,8 +154,9 @@ def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decode
     """``occbench detect``: an image file + camera.json + leds.csv → one row per LED found.
 
     Columns ``led_id, u_px, v_px, area_px, flux, saturated, confidence`` and, for frequency ids,
-    ``frequency_hz`` and its 1σ ``frequency_sigma_hz`` (empty where the decoder gives none).  Bad files raise :class:`~benchmark.errors.DetectError` with one line naming
-    the file and the problem.  The readers' notes are dropped: :func:`read_inputs` gives them.
+    ``frequency_hz`` and its 1σ ``frequency_sigma_hz`` (empty where the decoder gives none).  Bad
+    files raise :class:`~benchmark.errors.DetectError` with one line naming the file and the
+    problem.  The readers' notes are dropped: :func:`read_inputs` gives them.
     """
     inputs = read_inputs(image_path, camera_json_path, leds_csv_path)
     if mode == "oracle":
