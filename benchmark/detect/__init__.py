@@ -19,8 +19,9 @@
    intensity; big, clipped or glowing bulbs are fitted on their edge.
 5. **Ids** (:mod:`~benchmark.detect.ids`): ``oracle`` (nearest projected ground-truth centre,
    one blob per LED) or ``decoded`` (the blob's line profile decoded into a frequency or an OOK
-   packet).  Called without ``mode``, :func:`detect` decodes, unless ``expected`` centres are
-   given.
+   packet; a small clipped bulb's frequency from its core and striped glow together,
+   :mod:`benchmark.bulbs`).  Called without ``mode``, :func:`detect` decodes, unless ``expected``
+   centres are given.
 
 **What decoding needs.**  Decoded ids need a row time (``camera.row_time_s``, or ``row_time_s``)
 and, for frequency ids, an LED map in which some LED has a frequency and no two LEDs share one.
