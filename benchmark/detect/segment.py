@@ -214,15 +214,15 @@ def _chords(img: np.ndarray, lines: np.ndarray, lo: int, hi: int, axis: int, lit
     brightest or more (the line's own level: the stripes' modulation divides out, and so does a
     band's dim first and last lines), 0 for a line whose brightest stays under ``lit``."""
     out = np.zeros(len(lines))
-    n = img.shape[axis]
-    for k, ln in enumerate(lines):
-        if not 0 <= ln < n:
-            continue
-        row = img[ln, lo:hi] if axis == 0 else img[lo:hi, ln]
-        top = float(row.max()) if row.size else 0.0
-        if top >= lit:
-            idx = np.nonzero(row >= MERGE_CHORD_LEVEL * top)[0]
-            out[k] = idx[-1] - idx[0] + 1
+    inside = (lines >= 0) & (lines < img.shape[axis])
+    if hi <= lo or not inside.any():
+        return out
+    ln = lines[inside]
+    sub = img[ln, lo:hi] if axis == 0 else img[lo:hi, ln].T
+    top = sub.max(axis=1)
+    on = sub >= MERGE_CHORD_LEVEL * top[:, None]
+    first, last = on.argmax(axis=1), on.shape[1] - 1 - on[:, ::-1].argmax(axis=1)
+    out[inside] = np.where(top >= lit, last - first + 1, 0)
     return out
 
 
