@@ -191,6 +191,7 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
     """One task: render a pose's layers, compose and expose each of its frames, and measure
     their blobs' centroid noise (:mod:`.centroid_noise`). Returns files."""
     from . import centroid_noise
+    from .optics import apply_to_layers
     from .render import exr_bytes, render_pose, setup_variant
 
     setup_variant(scene.render.variant)
@@ -198,6 +199,7 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
     tune_malloc()
     cam = scene_camera(scene)
     layers = render_pose(scene, cam, pose)
+    layers = apply_to_layers(layers, scene.camera.optics, scene.render.scale)   # the lens's PSF
     sensor = Sensor.from_spec(scene.camera, scene.render.scale)
     sensor.electron_map, sensor.dsnu_map                 # the fixed maps, once, before the threads
 

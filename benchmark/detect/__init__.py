@@ -19,8 +19,9 @@
    intensity; big, clipped or glowing bulbs are fitted on their edge.
 5. **Ids** (:mod:`~benchmark.detect.ids`): ``oracle`` (nearest projected ground-truth centre,
    one blob per LED) or ``decoded`` (the blob's line profile decoded into a frequency or an OOK
-   packet).  Called without ``mode``, :func:`detect` decodes, unless ``expected`` centres are
-   given.
+   packet; a small clipped bulb's frequency from its core and striped glow together,
+   :mod:`benchmark.bulbs`).  Called without ``mode``, :func:`detect` decodes, unless ``expected``
+   centres are given.
 
 **What decoding needs.**  Decoded ids need a row time (``camera.row_time_s``, or ``row_time_s``)
 and, for frequency ids, an LED map in which some LED has a frequency and no two LEDs share one.
@@ -143,8 +144,10 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     cut = np.array([touches_border(c, fr.W, fr.H) for c in crops], dtype=bool)
     if mode == "oracle":
         return _detections(found, *oracle_ids(found, expected, gate_px), None, cut)
-    ids, conf, fhz = decoded_ids(found, leds, row_time, modulation)
-    return _detections(found, ids, conf, fhz if (frequencies(leds) > 0).any() else None, cut)
+    ids, conf, fhz, fsig = decoded_ids(found, leds, row_time, modulation, fr)
+    if not (frequencies(leds) > 0).any():
+        fhz = fsig = None
+    return _detections(found, ids, conf, fhz, cut, fsig)
 
 
 def touches_border(c, W: int, H: int) -> bool:
@@ -164,10 +167,10 @@ def _mode(mode: str | None, expected) -> str:
 
 
 def _detections(found: list[Measured], ids: np.ndarray, conf: np.ndarray,
-                fhz: np.ndarray | None, cut: np.ndarray) -> Detections:
+                fhz: np.ndarray | None, cut: np.ndarray, fsig: np.ndarray | None = None) -> Detections:
     return Detections(ids, np.asarray([m.u for m in found]), np.asarray([m.v for m in found]),
                       np.asarray([m.area for m in found]), np.asarray([m.flux for m in found]),
-                      np.asarray([m.saturated for m in found], dtype=bool), conf, fhz, cut)
+                      np.asarray([m.saturated for m in found], dtype=bool), conf, fhz, cut, fsig)
 
 
 # ---------------------------------------------------------------------------------- files (CLI)
@@ -186,8 +189,10 @@ def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decode
     """``occbench detect``: an image file + camera.json + leds.csv → one row per LED found.
 
     Columns ``led_id, u_px, v_px, area_px, flux, saturated, confidence``, for frequency ids
-    ``frequency_hz``, and ``truncated`` (the blob touches the image border).  Bad files raise :class:`~benchmark.errors.DetectError` with one line naming
-    the file and the problem.  The readers' notes are dropped: :func:`read_inputs` gives them.
+    ``frequency_hz`` and its 1σ ``frequency_sigma_hz`` (empty where the decoder gives none), and
+    ``truncated`` (the blob touches the image border).  Bad files raise
+    :class:`~benchmark.errors.DetectError` with one line naming the file and the problem.  The
+    readers' notes are dropped: :func:`read_inputs` gives them.
     """
     inputs = read_inputs(image_path, camera_json_path, leds_csv_path)
     if mode == "oracle":
@@ -203,6 +208,8 @@ def detections_frame(det: Detections):
          "confidence": det.confidence if det.confidence is not None else np.ones(len(det))}
     if det.frequency_hz is not None:
         d["frequency_hz"] = det.frequency_hz
+    if det.frequency_sigma_hz is not None:
+        d["frequency_sigma_hz"] = det.frequency_sigma_hz
     if det.truncated is not None:
         d["truncated"] = det.truncated.astype(bool)
     return pd.DataFrame(d)

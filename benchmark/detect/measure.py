@@ -75,6 +75,7 @@ class Measured:
     #: (with ``gradient``) d(u, v)/d(grey DN) of each crop pixel (2, h, w), the crop's origin
     grad: np.ndarray | None = None
     origin: tuple[int, int] = (0, 0)
+    disk: tuple | None = None   # the disk fit's ellipse (u, v, a, b, phi), frame pixels, if it converged
 
 
 def crop_blobs(fr: Frame, blobs: list[Blob]) -> list[Crop]:
@@ -200,8 +201,9 @@ def measure_blob(b: BlobImage, axis: int, photo: bool, sat_level: float, aspect:
         fitted = striped or (edge and fit.ok)
         grad = centroid_gradient(b, fit if fitted else None, sat_level, axis, aspect, band,
                                  params.edge_bands[-1] if edge else None)
+    disk = (fit.u + c.x0, fit.v + c.y0, fit.a, fit.b, fit.phi) if fit.ok else None
     return Measured(u + c.x0, v + c.y0, float(area), flux, bool(sat.any()),
-                    prof if striped else None, dec_w, axis, striped, radius, grad, (c.x0, c.y0))
+                    prof if striped else None, dec_w, axis, striped, radius, grad, (c.x0, c.y0), disk)
 
 
 def centroid_gradient(b: BlobImage, fit: DiskFit | None, sat_level: float, axis: int,
