@@ -512,3 +512,19 @@ def test_window_is_not_an_led_to_the_detector(ci):
                 assert np.hypot(u - exp[i][0], v - exp[i][1]) < 1.0, (i, u, v, exp[i])
                 assert cov[int(round(v)), int(round(u))] == 0.0
     assert seen >= 1
+
+
+def test_exr_with_one_drjit_thread_does_not_hang():
+    """A pool worker's share on a 2-core machine is one Dr.Jit thread, with which Mitsuba's
+    OpenEXR writer and reader used to wait forever (``render --keep-layers --workers 2`` hung):
+    in a fresh process with one thread, the same bytes and the same layer back, within a timeout."""
+    import subprocess
+    import sys
+    a = np.random.default_rng(0).random((37, 53), dtype=np.float32) * 100
+    code = ("import sys, numpy as np, drjit as dr; from benchmark import render as R; R.any_variant(); "
+            "dr.set_thread_count(1); a = np.frombuffer(sys.stdin.buffer.read(), np.float32).reshape(37, 53).copy(); "
+            "d = R.exr_bytes(a); assert np.array_equal(R.read_exr(d), a) and dr.thread_count() == 1; "
+            "sys.stdout.buffer.write(d)")
+    run = subprocess.run([sys.executable, "-c", code], input=a.tobytes(), capture_output=True, timeout=60)
+    assert run.returncode == 0, run.stderr.decode()[-2000:]
+    assert run.stdout == R.exr_bytes(a)

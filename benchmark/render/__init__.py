@@ -39,6 +39,7 @@ Importing this package does not import Mitsuba; the first render does (via :func
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -494,6 +495,27 @@ def render_naive(scene: Scene, camera: Camera, pose: Pose, *, leds=None, ambient
 
 
 # --------------------------------------------------------------------------------- EXR files
+_exr_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def _exr_threads():
+    """Mitsuba's OpenEXR reader and writer wait on a pool of Dr.Jit's thread count less one, and
+    with one thread (a pool worker's share on a 2-core machine: ``OCCBENCH_DRJIT_THREADS=1``) they
+    wait forever (mitsuba-renderer/mitsuba3#21).  Two threads while a file is read or written; the
+    bytes do not depend on the count (``tests/test_render.py``)."""
+    import drjit as dr
+    with _exr_lock:
+        n = dr.thread_count()
+        if n < 2:
+            dr.set_thread_count(2)
+        try:
+            yield
+        finally:
+            if n < 2:
+                dr.set_thread_count(n)
+
+
 def exr_bytes(layer: np.ndarray) -> bytes:
     """A (H, W) float32 radiance layer as the bytes of a single-channel (Y) float32 OpenEXR file
     (ZIP-compressed, written by Mitsuba's Bitmap; the same layer gives the same bytes)."""
@@ -503,7 +525,8 @@ def exr_bytes(layer: np.ndarray) -> bytes:
     if a.ndim != 2:
         raise ValueError(f"a layer is (H, W), got shape {a.shape}")
     stream = mi.MemoryStream()
-    mi.Bitmap(a, mi.Bitmap.PixelFormat.Y).write(stream, mi.Bitmap.FileFormat.OpenEXR)
+    with _exr_threads():
+        mi.Bitmap(a, mi.Bitmap.PixelFormat.Y).write(stream, mi.Bitmap.FileFormat.OpenEXR)
     return bytes(stream.raw_buffer())
 
 
@@ -517,5 +540,6 @@ def read_exr(data: bytes | str | Any) -> np.ndarray:
     stream = mi.MemoryStream()
     stream.write(bytes(data))
     stream.seek(0)
-    a = np.array(mi.Bitmap(stream, mi.Bitmap.FileFormat.OpenEXR), dtype=np.float32)
+    with _exr_threads():
+        a = np.array(mi.Bitmap(stream, mi.Bitmap.FileFormat.OpenEXR), dtype=np.float32)
     return a[..., 0] if a.ndim == 3 else a
