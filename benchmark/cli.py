@@ -230,8 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _scene(args):
     from .scene import load_scene, scene_from_dict
+    from .store import location
 
-    src = Path(args.scene)
+    src = location(args.scene)
     if src.is_dir() and (src / "manifest.json").exists():   # a dataset: resume / repair it
         from .dataset import scene_of_dataset
 

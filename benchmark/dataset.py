@@ -28,6 +28,7 @@ from . import shards
 from .geometry import LedMap
 from .records import ImageFile, ShardMember
 from .scene import Scene, SceneError, scene_from_dict
+from .store import StorePath, location, open_bin, state_dir, take_lease
 
 FORMAT = "occbench/dataset-v1"
 log = logging.getLogger("occbench")
@@ -100,9 +101,9 @@ def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def sha256_file(path: Path) -> str:
+def sha256_file(path: "Path | StorePath") -> str:
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    with open_bin(path) as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
@@ -117,11 +118,14 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()     # what open() would give; mkstemp alone gives 0600
 
 
-def atomic_write(path: str | Path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` so that readers see either the old file or the whole new one."""
+def atomic_write(path: "str | Path | StorePath", data: bytes | str) -> None:
+    """Write ``data`` to ``path`` so that readers see either the old file or the whole new one
+    (in an object store: one put of the whole object)."""
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    if isinstance(path, StorePath):
+        return path.write_bytes(raw)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    raw = data.encode("utf-8") if isinstance(data, str) else data
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -152,6 +156,8 @@ def safe_relpath(root: Path, rel: str, what: str) -> Path:
     if any(p in ("..", "") for p in parts):
         raise DatasetError(f"{what}: path {rel!r} points outside the dataset")
     p = root / rel
+    if isinstance(root, StorePath):      # no links in an object store: the names are the keys
+        return p
     real_root = root.resolve()
     try:
         p.resolve().relative_to(real_root)
@@ -174,9 +180,10 @@ def _own_file(name: str) -> bool:
     return name in (LOCK, JOURNAL) or bool(TMP_RE.match(name))
 
 
-def _lock(root: Path) -> None:
-    """One writer per dataset: a second process gets a clear error instead of interleaved files.
-    The lock (``flock``) goes with the process, however it ends (SIGKILL included)."""
+def _lock(root: Path, name: object = None) -> None:
+    """One writer per dataset (``name``, where ``root`` is its local state folder): a second
+    process gets a clear error instead of interleaved files.  The lock (``flock``) goes with the
+    process, however it ends (SIGKILL included)."""
     key = os.path.realpath(root)
     if key in _held_locks:
         return
@@ -187,7 +194,7 @@ def _lock(root: Path) -> None:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(fd)
-        raise DatasetError(f"{root}: another process is writing this dataset (it holds {LOCK}); "
+        raise DatasetError(f"{name or root}: another process is writing this dataset (it holds {root / LOCK}); "
                            "wait for it to finish") from None
     except (ImportError, OSError):      # no flock here (Windows, some network file systems)
         pass
@@ -220,8 +227,11 @@ class DatasetWriter:
     done only when its size and sha256 match the record.
     """
 
-    def __init__(self, root: str | Path, scene: Scene, *, resume: bool = True):
-        self.root = Path(root)
+    def __init__(self, root: "str | Path | StorePath", scene: Scene, *, resume: bool = True):
+        self.root = location(root)
+        # the lock and the journal need a local file system: in an object store, this machine's
+        # state folder of the dataset (a lease object in the store says who writes it)
+        self._state = self.root if isinstance(self.root, Path) else state_dir(self.root)
         self.scene = scene
         self.scene_dict = scene.to_dict()
         self.manifest: dict[str, Any] = {
@@ -262,13 +272,19 @@ class DatasetWriter:
         elif self.root.exists() and any(not _own_file(q.name) for q in self.root.iterdir()):
             raise DatasetError(f"{self.root}: folder exists, is not empty and has no {MANIFEST}; "
                                "choose another --out folder")
-        _lock(self.root)
-        clean_temporaries(self.root)
-        jpath = self.root / JOURNAL
+        self._take_lock()
+        jpath = self._state / JOURNAL
         if resume and jpath.exists():
             self._replay(jpath)
         self._journal_fd = os.open(jpath, os.O_WRONLY | os.O_CREAT | os.O_APPEND
                                    | (0 if resume else os.O_TRUNC), 0o644)
+
+    def _take_lock(self) -> None:
+        _lock(self._state, self.root)
+        if isinstance(self.root, StorePath):
+            take_lease(self.root / LOCK)        # (an object store's puts leave no temporaries)
+        else:
+            clean_temporaries(self.root)
 
     def _replay(self, jpath: Path) -> None:
         """Add the journal's records (a torn last line, from a kill mid-append, is skipped)."""
@@ -317,6 +333,9 @@ class DatasetWriter:
         """Take ``src`` (a verified file of another dataset, its manifest ``entry``) as ``rel``:
         hard-linked where the file system allows (no bytes copied), else copied."""
         path = safe_relpath(self.root, rel, "dataset")
+        if not (isinstance(path, Path) and isinstance(src, Path)):
+            atomic_write(path, src.read_bytes())
+            return self.record(rel, entry)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.link.tmp")
         try:
@@ -355,13 +374,15 @@ class DatasetWriter:
             os.close(self._journal_fd)
             self._journal_fd = None
             try:
-                os.unlink(self.root / JOURNAL)
+                os.unlink(self._state / JOURNAL)
             except FileNotFoundError:
                 pass
-        fd = _held_locks.pop(os.path.realpath(self.root), None)
+        fd = _held_locks.pop(os.path.realpath(self._state), None)
         if fd is not None:
+            if isinstance(self.root, StorePath):
+                (self.root / LOCK).unlink(missing_ok=True)
             try:
-                os.unlink(self.root / LOCK)
+                os.unlink(self._state / LOCK)
             except FileNotFoundError:
                 pass
             os.close(fd)
@@ -395,10 +416,11 @@ MOTION_TYPES = {c: "float" for c in ("vx_m_s", "vy_m_s", "vz_m_s", "wx_rad_s", "
 MAX_INT = 2 ** 53          # integers in the CSVs: exact in a float, far beyond any real id
 
 
-def read_csv_text(path: Path, name: str, missing: str = "missing") -> pd.DataFrame:
+def read_csv_text(path: "Path | StorePath", name: str, missing: str = "missing") -> pd.DataFrame:
     """A CSV as strings (nothing guessed, nothing turned into NaN), or a one-line DatasetError."""
     try:
-        return pd.read_csv(path, dtype=str, keep_default_na=False)
+        src = io.BytesIO(path.read_bytes()) if isinstance(path, StorePath) else path
+        return pd.read_csv(src, dtype=str, keep_default_na=False)
     except FileNotFoundError:
         raise DatasetError(f"{name}: {missing}") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -443,7 +465,7 @@ def _unique(path: Path, df: pd.DataFrame, col: str) -> None:
 
 @dataclass(frozen=True, eq=False)
 class Dataset:
-    root: Path
+    root: "Path | StorePath"
     manifest: dict
     scene: Scene
     camera: Camera
@@ -524,7 +546,7 @@ def _load_manifest(mpath: Path, if_missing: str, if_unreadable: str) -> dict:
 def scene_of_dataset(root: str | Path) -> tuple[Scene, dict]:
     """The scene a dataset folder was rendered from, and its manifest's ``meta`` (to resume or
     repair it with ``occbench render DATASET --out DATASET``)."""
-    root = Path(root)
+    root = location(root)
     mpath = root / MANIFEST
     manifest = _load_manifest(mpath, f"{root} is not a dataset (give a scene file)",
                               "render it again from its scene file")
@@ -537,8 +559,9 @@ def scene_of_dataset(root: str | Path) -> tuple[Scene, dict]:
 
 
 def open_dataset(root: str | Path, *, verify: bool = True) -> Dataset:
-    """Read and validate a dataset; refuses one whose files are missing, truncated or altered."""
-    root = Path(root)
+    """Read and validate a dataset (a folder, or a store's URL); refuses one whose files are
+    missing, truncated or altered."""
+    root = location(root)
     mpath = root / MANIFEST
     if not root.is_dir():
         raise DatasetError(f"{root}: no such dataset folder")
@@ -607,8 +630,8 @@ def _gt_columns(root: Path) -> dict[str, str]:
     """truth/ground_truth.csv's columns: the motion columns too where its header has them."""
     cols = dict(TABLES["truth/ground_truth.csv"])
     try:
-        with open(root / "truth/ground_truth.csv") as f:
-            head = f.readline()
+        with open_bin(root / "truth/ground_truth.csv") as f:
+            head = f.readline().decode("utf-8", "replace")
     except OSError:
         return cols
     if "vx_m_s" in head.strip().split(","):
@@ -675,7 +698,7 @@ _PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
 def _head_tail(img: "ImageFile | ShardMember") -> tuple[bytes, bytes]:
     """An image's first 64 KiB and last 12 bytes (a shard member's within the shard)."""
     start, size = (0, None) if isinstance(img, ImageFile) else (img.offset, img.size)
-    with open(img.path, "rb") as f:
+    with open_bin(img.path) as f:
         if size is None:
             size = f.seek(0, os.SEEK_END)
         f.seek(start)

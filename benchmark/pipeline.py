@@ -39,7 +39,7 @@ from .records import Detections, ImuPrior, Observation
 from .scene import Scene
 from .seeds import rng
 from .shards import frame_json, pack, shard_name, shard_of, split
-from .store import run_and_put
+from .store import StorePath, is_url, location, run_and_put
 from .sensor import Sensor, compose, encode, photometric_calibration
 
 # The imports left inside functions are the heavy ones, made only where they are first needed, so
@@ -275,9 +275,10 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
                    writes: str = "auto", shards: int | None = None) -> Path:
     """Render ``scene`` into the dataset folder ``out``; a rerun does only what is missing.
     ``writes``: who writes the frames into ``out`` (:func:`worker_writes`); ``shards``: the
-    frames in that many tar shards (:mod:`benchmark.shards`) instead of ``images/``."""
-    out = Path(out)
-    by_worker = worker_writes(writes, executor, workers, scheduler)   # a bad value refused first
+    frames in that many tar shards (:mod:`benchmark.shards`) instead of ``images/``.  ``out``: a
+    folder, or a store's URL (:mod:`benchmark.store`)."""
+    out = location(out)
+    by_worker = worker_writes(writes, executor, workers, scheduler, out)   # a bad value refused first
     frames = plan(scene, shards)
     sparse = sparse_poses(scene, frames)
     if sparse:
@@ -319,7 +320,8 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
                 queued.pop(0).result()          # (raises a failed write's error)
             queued.append(wpool.submit(write_files, files))
 
-        fn, head = (run_and_put, (str(out.resolve()), render_poses)) if by_worker else (render_poses, ())
+        url = str(out) if isinstance(out, StorePath) else str(out.resolve())
+        fn, head = (run_and_put, (url, render_poses)) if by_worker else (render_poses, ())
         tasks = [(k, (*head, scene, units[k], keep_layers, k if shards else None)) for k in todo]
         n_frames = sum(len(fs) for k in todo for fs in units[k])
         run_tasks(fn, tasks, finished, executor=executor, workers=workers, scheduler=scheduler,
@@ -337,13 +339,20 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
 WRITES = ("auto", "client", "workers")
 
 
-def worker_writes(writes: str, executor: str, workers: int | None, scheduler: str | None) -> bool:
+def worker_writes(writes: str, executor: str, workers: int | None, scheduler: str | None,
+                  out: "Path | StorePath | None" = None) -> bool:
     """Whether the workers write their files into the dataset themselves (and send back only
     names, sizes and hashes) rather than send the bytes to this process.  ``auto``: they do in a
     local pool or a Dask ``LocalCluster`` (the same file system), not in this process nor on an
-    external cluster, whose workers may not see the folder (``workers`` says they do)."""
+    external cluster, whose workers may not see the folder (``workers`` says they do).  Never
+    into ``memory://``: it is this process's memory, which no worker process sees."""
     if writes not in WRITES:
         raise UsageError(f"--writes: {writes!r} is not one of {', '.join(WRITES)}")
+    if isinstance(out, StorePath) and out.protocol == "memory":
+        if writes == "workers":
+            raise UsageError(f"--writes workers: {out} is this process's memory, which the workers "
+                             "cannot write into; give --writes client or another --out")
+        return False
     if writes != "auto":
         return writes == "workers"
     return (executor == "dask" and not scheduler) or (executor == "local" and (workers or 1) > 1)
@@ -659,6 +668,8 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
 def _kept(out: Path, dataset: str | Path) -> tuple[str, ...]:
     """The entry of the report folder ``out`` that holds the dataset (``occbench run``'s
     ``OUT/dataset``), kept when the report is replaced; a report cannot replace its dataset."""
+    if is_url(dataset):
+        return ()
     o, d = Path(out).resolve(), Path(dataset).resolve()
     if o == d:
         raise UsageError(f"--out {out}: is the dataset folder; choose another --out")

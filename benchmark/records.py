@@ -84,7 +84,11 @@ class ImageFile:
 
     def __call__(self) -> np.ndarray:
         from .sensor import decode
+        from .store import is_url, open_bin
 
+        if is_url(self.path):       # a file of an object store (benchmark.store)
+            with open_bin(self.path) as f:
+                return decode(f.read(), self.path)
         return decode(self.path)
 
 
@@ -102,7 +106,9 @@ class ShardMember:
         return f"{self.path}/{self.member}"
 
     def read(self) -> bytes:
-        with open(self.path, "rb") as f:
+        from .store import open_bin
+
+        with open_bin(self.path) as f:
             f.seek(self.offset)
             return f.read(self.size)
 

@@ -64,8 +64,9 @@ def frame_json(inputs: Mapping) -> bytes:
 def index(path, rel: str) -> dict[str, tuple[int, int]]:
     """``{rel/member: (offset, size)}`` of a shard's members (read from its headers, never
     extracted: a member's name is only a key)."""
+    from .store import open_bin
     try:
-        with tarfile.open(path, mode="r:") as tar:
+        with open_bin(path) as f, tarfile.open(fileobj=f, mode="r:") as tar:
             return {f"{rel}/{m.name}": (m.offset_data, m.size) for m in tar.getmembers() if m.isfile()}
     except (tarfile.TarError, OSError) as exc:
         raise DatasetError(f"{path}: not a readable tar shard ({exc})") from None

@@ -10,8 +10,14 @@ manifest, which stay the one record of what is finished.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import posixpath
+import socket
+import time
 from functools import lru_cache
+from pathlib import Path
+from types import SimpleNamespace
 from typing import Mapping
 
 from .errors import DatasetError, UsageError
@@ -28,7 +34,7 @@ class Store:
         try:
             self.fs, self.root = fsspec.core.url_to_fs(self.url)
         except (ImportError, ValueError) as exc:
-            raise UsageError(f"{self.url}: no filesystem for this store ({exc})") from None
+            raise UsageError(f"{self.url}: no filesystem for this store ({_missing(self.url, exc)})") from None
         self.local = isinstance(self.fs, LocalFileSystem)
         self.root = self.root.rstrip("/")
 
@@ -71,6 +77,129 @@ class Store:
             return self.fs.cat_file(self.path(rel))
         except (FileNotFoundError, OSError) as exc:
             raise DatasetError(f"{self.url}/{rel}: cannot read ({exc})") from None
+
+
+def _missing(url: str, exc: Exception) -> str:
+    """What to install for ``url``'s protocol (fsspec knows the package of each it names)."""
+    from fsspec.registry import known_implementations
+    proto = url.split("://", 1)[0]
+    known = known_implementations.get(proto)
+    if known is None:
+        return f"fsspec knows no protocol {proto!r}"
+    return f"{known.get('err') or exc}: pip install {known['class'].split('.')[0]}"
+
+
+def is_url(loc) -> bool:
+    """Whether ``loc`` names a store by URL (``memory://``, ``s3://``, ``file://``...), not a path."""
+    return isinstance(loc, StorePath) or "://" in str(loc)
+
+
+def location(loc) -> "Path | StorePath":
+    """A dataset's folder as the dataset code reads and writes it: a :class:`~pathlib.Path` on a
+    local file system (a plain path as given, or a ``file://`` URL's), else a :class:`StorePath`."""
+    if isinstance(loc, StorePath):
+        return loc
+    if isinstance(loc, Path) or not is_url(loc):
+        return Path(loc)
+    store = Store(loc)
+    return Path(store.root) if store.local else StorePath(store.fs, store.root)
+
+
+class StorePath:
+    """A file or folder in a store that is not a local file system, with the part of
+    :class:`~pathlib.Path` that the dataset code uses; ``str()`` is its URL."""
+
+    def __init__(self, fs, path: str):
+        self.fs, self.path = fs, path.rstrip("/")
+
+    def __truediv__(self, rel: str) -> "StorePath":
+        return StorePath(self.fs, f"{self.path}/{rel}")
+
+    def __str__(self) -> str:
+        return self.fs.unstrip_protocol(self.path)
+
+    @property
+    def name(self) -> str:
+        return posixpath.basename(self.path)
+
+    @property
+    def protocol(self) -> str:
+        p = self.fs.protocol
+        return p if isinstance(p, str) else p[0]
+
+    def exists(self) -> bool:
+        return self.fs.exists(self.path)
+
+    def is_file(self) -> bool:
+        return self.fs.isfile(self.path)
+
+    def is_dir(self) -> bool:
+        return self.fs.isdir(self.path)
+
+    def is_symlink(self) -> bool:
+        return False
+
+    def iterdir(self):
+        return [StorePath(self.fs, p) for p in self.fs.ls(self.path, detail=False)]
+
+    def stat(self):
+        return SimpleNamespace(st_size=int(self.fs.size(self.path)))
+
+    def open(self, mode: str = "rb"):
+        return self.fs.open(self.path, mode)
+
+    def read_bytes(self) -> bytes:
+        return self.fs.cat_file(self.path)
+
+    def read_text(self) -> str:
+        return self.read_bytes().decode("utf-8")
+
+    def write_bytes(self, data: bytes) -> None:
+        self.fs.pipe_file(self.path, data)      # one put: whole or absent
+
+    def unlink(self, missing_ok: bool = False) -> None:
+        try:
+            self.fs.rm_file(self.path)
+        except FileNotFoundError:
+            if not missing_ok:
+                raise
+
+
+def open_bin(loc):
+    """``loc`` (a path, a URL or a :class:`StorePath`) opened for reading bytes."""
+    if isinstance(loc, StorePath):
+        return loc.open("rb")
+    if is_url(loc):
+        import fsspec
+        return fsspec.open(str(loc), "rb").open()
+    return open(loc, "rb")
+
+
+def state_dir(root: StorePath) -> Path:
+    """This machine's folder for the writer's lock and journal of a dataset in an object store
+    (they need a local file system: ``flock`` and appends), keyed by its URL; under
+    ``OCCBENCH_STATE_DIR``, else ``$XDG_CACHE_HOME/occbench`` (``~/.cache/occbench``)."""
+    base = os.environ.get("OCCBENCH_STATE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "occbench")
+    return Path(base) / "stores" / hashlib.sha256(str(root).encode()).hexdigest()[:24]
+
+
+def take_lease(lease: StorePath) -> None:
+    """Write the dataset's lease object: who writes it (host, pid, since).  A lease of another
+    host is refused; one of this host is taken over (the caller holds this host's lock, so its
+    writer is gone).  Object stores have no exclusive create everywhere, so two clients on two
+    hosts starting within the same instant may both take it: the lease is a guard, not a lock."""
+    if lease.exists():
+        try:
+            held = json.loads(lease.read_text())
+        except (ValueError, OSError):
+            held = {}
+        if isinstance(held, dict) and held.get("host") not in (None, socket.gethostname()):
+            raise DatasetError(f"{lease}: held by a writer on host {held.get('host')} (pid "
+                               f"{held.get('pid')}, since {held.get('since')}); wait for it, or delete "
+                               "the lease if that writer is gone")
+    lease.write_bytes(json.dumps({"host": socket.gethostname(), "pid": os.getpid(),
+                                  "since": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}).encode())
 
 
 def entry_of(data: bytes) -> dict:

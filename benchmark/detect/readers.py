@@ -28,6 +28,7 @@ import numpy as np
 
 from ..camera import Camera, scaled_intrinsics
 from ..errors import DetectError
+from ..store import is_url, open_bin
 from ..geometry import LedMap
 from ..records import ImageFile, ShardMember
 from .ids import check_decode_inputs
@@ -67,8 +68,8 @@ def read_image(path) -> np.ndarray:
 
     if isinstance(path, ImageFile):
         path = path.path
-    if isinstance(path, ShardMember):      # a frame of a sharded dataset: its bytes in the tar
-        p, data = str(path), path.read()
+    if isinstance(path, ShardMember) or is_url(path):   # a shard's member, an object store's file
+        p, data = str(path), path.read() if isinstance(path, ShardMember) else _read_url(path)
         size = declared_size(io.BytesIO(data), p)
     else:
         p = data = Path(path)
@@ -83,6 +84,14 @@ def read_image(path) -> np.ndarray:
         raise DetectError(str(exc).splitlines()[0]) from None
     except cv2.error as exc:
         raise DetectError(f"{p}: not a readable image (OpenCV: {str(exc).strip().splitlines()[-1]})") from None
+
+
+def _read_url(url: str) -> bytes:
+    try:
+        with open_bin(url) as f:
+            return f.read()
+    except OSError as exc:
+        raise DetectError(f"{url}: cannot read image: {exc}") from None
 
 
 def image_size(p: Path) -> tuple[int, int] | None:
