@@ -680,7 +680,7 @@ def run(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None = None, 
         progress: bool = True, dataset: str | Path | None = None, **render_kw) -> pd.DataFrame:
     """Render (or resume) the scene's dataset, evaluate every solver, and report into ``out``."""
     out = Path(out)
-    ds_dir = Path(dataset) if dataset else out / "dataset"
+    ds_dir = location(dataset) if dataset else out / "dataset"
     outdir.check_early(out, _kept(out, ds_dir))     # before the render, which may take hours
     render_dataset(scene, ds_dir, progress=progress, **render_kw)
     return evaluate_dataset(ds_dir, out, solvers=solvers, mode=mode, progress=progress)

@@ -43,11 +43,8 @@ class Store:
 
     def put(self, rel: str, data: bytes) -> dict:
         """Write ``rel`` atomically; its manifest entry (sha256, bytes)."""
-        if self.local:
-            from .dataset import atomic_write
-            atomic_write(self.path(rel), data)
-        else:
-            self.fs.pipe_file(self.path(rel), data)      # one put: whole or absent
+        from .dataset import atomic_write
+        atomic_write(self.path(rel) if self.local else StorePath(self.fs, self.path(rel)), data)
         return entry_of(data)
 
     def size(self, rel: str) -> int | None:
@@ -185,21 +182,30 @@ def state_dir(root: StorePath) -> Path:
 
 
 def take_lease(lease: StorePath) -> None:
-    """Write the dataset's lease object: who writes it (host, pid, since).  A lease of another
-    host is refused; one of this host is taken over (the caller holds this host's lock, so its
-    writer is gone).  Object stores have no exclusive create everywhere, so two clients on two
-    hosts starting within the same instant may both take it: the lease is a guard, not a lock."""
-    if lease.exists():
-        try:
-            held = json.loads(lease.read_text())
-        except (ValueError, OSError):
-            held = {}
-        if isinstance(held, dict) and held.get("host") not in (None, socket.gethostname()):
-            raise DatasetError(f"{lease}: held by a writer on host {held.get('host')} (pid "
-                               f"{held.get('pid')}, since {held.get('since')}); wait for it, or delete "
-                               "the lease if that writer is gone")
-    lease.write_bytes(json.dumps({"host": socket.gethostname(), "pid": os.getpid(),
-                                  "since": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}).encode())
+    """Write the dataset's lease object: who writes it (host, pid, since).  Created exclusively
+    (``mode="xb"``) where the store's fsspec filesystem can; a lease of another host is refused,
+    one of this host taken over (the caller holds this host's lock: its writer is gone).  Where a
+    store has no exclusive create, two clients on two hosts starting in the same instant may both
+    take it: there the lease is a guard against a mistake, not a lock."""
+    mine = json.dumps({"host": socket.gethostname(), "pid": os.getpid(),
+                       "since": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}).encode()
+    try:
+        with lease.open("xb") as f:
+            f.write(mine)
+        return
+    except FileExistsError:
+        pass
+    except (ValueError, NotImplementedError, TypeError):      # no exclusive create in this store
+        pass
+    try:
+        held = json.loads(lease.read_text())
+    except (ValueError, OSError):
+        held = {}
+    if isinstance(held, dict) and held.get("host") not in (None, socket.gethostname()):
+        raise DatasetError(f"{lease}: held by a writer on host {held.get('host')} (pid "
+                           f"{held.get('pid')}, since {held.get('since')}); wait for it, or delete "
+                           "the lease if that writer is gone")
+    lease.write_bytes(mine)
 
 
 def entry_of(data: bytes) -> dict:

@@ -107,7 +107,7 @@ def test_verification_names_an_altered_object_and_a_rerun_repairs_it(local, url)
     (root / rel).write_bytes(data[:-5])
     with pytest.raises(DatasetError, match=f"{rel}: truncated"):
         open_dataset(url, verify=False)
-    assert render(url) == 0
+    assert main(["--quiet", "render", url, "--out", url, "--resume"]) == 0    # the repair it names
     assert contents(url) == local["plain"]
 
 
