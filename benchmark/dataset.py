@@ -194,7 +194,7 @@ def _lock(root: Path, name: object = None) -> None:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(fd)
-        raise DatasetError(f"{name or root}: another process is writing this dataset (it holds {root / LOCK}); "
+        raise DatasetError(f"{name or root}: another process is writing this dataset (it holds {LOCK}); "
                            "wait for it to finish") from None
     except (ImportError, OSError):      # no flock here (Windows, some network file systems)
         pass
@@ -386,6 +386,11 @@ class DatasetWriter:
             except FileNotFoundError:
                 pass
             os.close(fd)
+            if self._state != self.root:
+                try:
+                    self._state.rmdir()       # this machine keeps nothing of a finished dataset
+                except OSError:
+                    pass
 
 
 # ------------------------------------------------------------------------------------------- read

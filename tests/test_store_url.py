@@ -62,7 +62,7 @@ def test_a_render_into_memory_equals_a_local_folder_render(local, url, extra):
     got = contents(url)
     ref = local["shards" if "--shards" in extra else "plain"]
     assert got.keys() == ref.keys() and got == ref        # manifest and every file, byte for byte
-    assert not list(state_dir(location(url)).iterdir())   # no lock or journal left on this machine
+    assert not state_dir(location(url)).exists()          # no lock or journal left on this machine
 
 
 def test_workers_write_through_a_file_url_and_memory_is_refused_to_them(local, tmp_path, url):
