@@ -159,8 +159,15 @@ def test_sigkill_in_the_worker_written_mode_then_resume_equals_a_clean_run(clean
     writer) or of a worker mid-run, then a rerun, gives the clean run's bytes."""
     ref_root, _ = clean
     root = tmp_path / "ds"
-    cmd = [*render_cmd(root), "--workers", "2", "--writes", "workers"]
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _kill_then_resume(ref_root, root, [*render_cmd(root), "--workers", "2", "--writes", "workers"], victim)
+    open_dataset(root)
+
+
+def _kill_then_resume(ref_root, root, cmd, victim, env=None, after_kill=None) -> None:
+    """Run ``cmd`` (its files in the folder ``root``), SIGKILL the client or a pool worker once a
+    frame is written, check that every file visible is whole (and ``after_kill()``), rerun: the
+    clean run's bytes."""
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     try:
         assert _wait_for_a_frame(p, root), "the run finished or failed before its first frame"
         if victim == "client":
@@ -179,8 +186,72 @@ def test_sigkill_in_the_worker_written_mode_then_resume_equals_a_clean_run(clean
     for rel, data in dataset_files(root).items():     # what a worker wrote is whole
         if rel != "manifest.json":
             assert data == ref[rel], f"partial or wrong file visible after a kill: {rel}"
-    r = subprocess.run(cmd, capture_output=True, text=True)
+    if after_kill is not None:
+        after_kill()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert (root / "manifest.json").read_bytes() == (ref_root / "manifest.json").read_bytes()
     assert dataset_files(root) == ref
-    open_dataset(root)
+
+
+# An object store that every process sees (the pool's workers included, unlike memory://): an
+# fsspec filesystem over a local folder that is not a LocalFileSystem, so the writer takes its
+# object-store path (whole-object puts, the lease, the journal in this machine's state folder);
+# a put is a rename, whole or absent, as an object store's is.  Installed by an entry point.
+OBJDIR_FS = """
+import os, tempfile
+from fsspec.spec import AbstractFileSystem
+from fsspec.implementations.local import LocalFileSystem
+
+class ObjDir(AbstractFileSystem):
+    protocol = "objdir"
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.local = LocalFileSystem(auto_mkdir=True)
+    def ls(self, path, detail=True, **kw):
+        return self.local.ls(path, detail=detail)
+    def info(self, path, **kw):
+        return self.local.info(path)
+    def _open(self, path, mode="rb", **kw):
+        return self.local._open(path, mode)
+    def cat_file(self, path, start=None, end=None, **kw):
+        return self.local.cat_file(path, start, end)
+    def pipe_file(self, path, value, **kw):
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".put.")
+        with os.fdopen(fd, "wb") as f:
+            f.write(value)
+        os.replace(tmp, path)
+    def rm_file(self, path):
+        os.remove(path)
+"""
+
+
+@pytest.fixture
+def objdir_env(tmp_path):
+    site = tmp_path / "site"
+    (site / "objdir_fs-0.dist-info").mkdir(parents=True)
+    (site / "objdir_fs.py").write_text(OBJDIR_FS)
+    (site / "objdir_fs-0.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: objdir-fs\nVersion: 0\n")
+    (site / "objdir_fs-0.dist-info" / "entry_points.txt").write_text("[fsspec.specs]\nobjdir = objdir_fs:ObjDir\n")
+    path = os.pathsep.join(p for p in (os.getcwd(), str(site), os.environ.get("PYTHONPATH")) if p)
+    return {**os.environ, "PYTHONPATH": path, "OCCBENCH_STATE_DIR": str(tmp_path / "state")}
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="finds the pool's workers in /proc")
+@pytest.mark.parametrize("victim", ["client", "worker"])
+def test_sigkill_with_workers_writing_into_an_object_store_then_resume(clean, tmp_path, objdir_env, victim):
+    """The same in an object store (``--out objdir://…``): the client's journal in its state
+    folder, its lease in the store taken over by the rerun, and released at the end."""
+    ref_root, _ = clean
+    root = tmp_path / "ds"
+    cmd = [*render_cmd(f"objdir://{root}"), "--workers", "2", "--writes", "workers"]
+    _kill_then_resume(ref_root, root, cmd, victim, env=objdir_env,
+                      after_kill=lambda: _object_store_state(root, tmp_path / "state"))
+    assert not (root / LOCK).exists() and not list((tmp_path / "state" / "stores").iterdir())
+
+
+def _object_store_state(root, state):
+    """After the kill: the lease in the store, the journal on this machine, none in the store."""
+    assert (root / LOCK).exists() and not (root / JOURNAL).exists()
+    assert [p.name for p in state.glob("stores/*/*")] in ([JOURNAL, LOCK], [LOCK, JOURNAL])
