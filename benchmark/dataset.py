@@ -224,7 +224,9 @@ class DatasetWriter:
     (``.NAME.XXXX.tmp``), never read, and removed by the next writer.  What is finished is recorded
     in a journal (one line appended per file) and, every :data:`MANIFEST_INTERVAL_S` and at the
     end, in the manifest (renamed into place); a rerun trusts neither blindly: a file counts as
-    done only when its size and sha256 match the record.
+    done only when its size and sha256 match the record.  In an object store (``root`` a URL:
+    :mod:`benchmark.store`) each file is one put, and the lock and journal are this machine's
+    (:func:`benchmark.store.state_dir`), with a lease object in the store.
     """
 
     def __init__(self, root: "str | Path | StorePath", scene: Scene, *, resume: bool = True):
@@ -379,14 +381,15 @@ class DatasetWriter:
                 pass
         fd = _held_locks.pop(os.path.realpath(self._state), None)
         if fd is not None:
-            if isinstance(self.root, StorePath):
-                (self.root / LOCK).unlink(missing_ok=True)
+            remote = isinstance(self.root, StorePath)
+            if remote:
+                (self.root / LOCK).unlink(missing_ok=True)      # the lease, while the lock is held
             try:
                 os.unlink(self._state / LOCK)
             except FileNotFoundError:
                 pass
             os.close(fd)
-            if self._state != self.root:
+            if remote:
                 try:
                     self._state.rmdir()       # this machine keeps nothing of a finished dataset
                 except OSError:

@@ -39,7 +39,7 @@ from .records import Detections, ImuPrior, Observation
 from .scene import Scene
 from .seeds import rng
 from .shards import frame_json, pack, shard_name, shard_of, split
-from .store import StorePath, is_url, location, run_and_put
+from .store import StorePath, location, run_and_put
 from .sensor import Sensor, compose, encode, photometric_calibration
 
 # The imports left inside functions are the heavy ones, made only where they are first needed, so
@@ -668,9 +668,10 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
 def _kept(out: Path, dataset: str | Path) -> tuple[str, ...]:
     """The entry of the report folder ``out`` that holds the dataset (``occbench run``'s
     ``OUT/dataset``), kept when the report is replaced; a report cannot replace its dataset."""
-    if is_url(dataset):
+    d = location(dataset)
+    if isinstance(d, StorePath):         # an object store's dataset is in no report folder
         return ()
-    o, d = Path(out).resolve(), Path(dataset).resolve()
+    o, d = Path(out).resolve(), d.resolve()
     if o == d:
         raise UsageError(f"--out {out}: is the dataset folder; choose another --out")
     return (d.relative_to(o).parts[0],) if d.is_relative_to(o) else ()
