@@ -5,7 +5,8 @@ evaluation reads the URL and gives the local dataset's table.
 
 ``memory://`` is this process's memory: the pool's workers (separate processes) cannot see it, so a
 pool renders into it with the bytes sent back (``--writes auto`` picks that; ``--writes workers``
-is refused).  The workers writing through a URL are tested on ``file://``, which they do see."""
+is refused).  The workers writing through a URL are tested on ``file://`` here, and on an object
+store that every process sees, killed mid-run, in ``tests/test_resume.py``."""
 import json
 import uuid
 
