@@ -422,7 +422,7 @@ class NoiseTable:
         self.old = pd.DataFrame(columns=COLUMNS)
         recorded = writer.manifest["meta"].get("centroid_noise")
         if writer.done(TABLE) and recorded == producer():
-            self.old = pd.read_csv(writer.root / TABLE)
+            self.old = _read_csv(writer.root / TABLE)
             self.done_frames = set(int(f) for f in self.old["frame_id"])
         elif writer.manifest["files"]:
             why = "measured by other code or exposures" if recorded else "has none"
@@ -442,7 +442,7 @@ class NoiseTable:
         for pid in pose_ids:
             name = part_name(pid)
             if self.writer.done(name):
-                parts.append(pd.read_csv(self.writer.root / name))
+                parts.append(_read_csv(self.writer.root / name))
         fids = [fr.frame_id for pid in pose_ids for fr in self.by_pose[pid]]
         old = self.old[self.old["frame_id"].isin(fids)]
         table = pd.concat([t for t in [old, *parts] if len(t)] or [self.old], ignore_index=True)
@@ -454,8 +454,16 @@ class NoiseTable:
         self.writer.manifest["meta"]["centroid_noise"] = producer()
         prefix = PART.split("{")[0]
         self.writer.forget(prefix)
-        for q in (self.writer.root / prefix).parent.glob(Path(prefix).name + "*"):
-            q.unlink(missing_ok=True)
+        folder, stem = str(Path(prefix).parent), Path(prefix).name
+        for q in (self.writer.root / folder).iterdir():      # (a folder or a store's URL)
+            if q.name.startswith(stem):
+                q.unlink(missing_ok=True)
+
+
+def _read_csv(loc) -> pd.DataFrame:
+    """A CSV of the dataset, in a folder or in a store (:mod:`benchmark.store`)."""
+    import io
+    return pd.read_csv(io.BytesIO(loc.read_bytes()))
 
 
 def read_table(ds) -> pd.DataFrame | None:

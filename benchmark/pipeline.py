@@ -39,7 +39,7 @@ from .records import Detections, ImuPrior, Observation
 from .scene import Scene
 from .seeds import rng
 from .shards import frame_json, pack, shard_name, shard_of, split
-from .store import run_and_put
+from .store import StorePath, location, run_and_put
 from .sensor import Sensor, compose, encode, photometric_calibration
 
 # The imports left inside functions are the heavy ones, made only where they are first needed, so
@@ -289,11 +289,12 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
     dataset made before ``truth/centroid_noise.csv`` existed gets it: its poses are rendered
     again for their radiance, their image files kept).  ``writes``: who writes the frames into
     ``out`` (:func:`worker_writes`); ``shards``: the frames in that many tar shards
-    (:mod:`benchmark.shards`) instead of ``images/``."""
+    (:mod:`benchmark.shards`) instead of ``images/``.  ``out``: a folder, or a store's URL
+    (:mod:`benchmark.store`)."""
     from .centroid_noise import NoiseTable
 
-    out = Path(out)
-    by_worker = worker_writes(writes, executor, workers, scheduler)   # a bad value refused first
+    out = location(out)
+    by_worker = worker_writes(writes, executor, workers, scheduler, out)   # a bad value refused first
     frames = plan(scene, shards)
     sparse = sparse_poses(scene, frames)
     if sparse:
@@ -341,7 +342,8 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
                 queued.pop(0).result()          # (raises a failed write's error)
             queued.append(wpool.submit(write_files, files))
 
-        fn, head = (run_and_put, (str(out.resolve()), render_poses)) if by_worker else (render_poses, ())
+        url = str(out) if isinstance(out, StorePath) else str(out.resolve())
+        fn, head = (run_and_put, (url, render_poses)) if by_worker else (render_poses, ())
         tasks = [(k, (*head, scene, units[k], keep_layers, k if shards else None)) for k in todo]
         n_frames = sum(len(fs) for k in todo for fs in units[k])
         run_tasks(fn, tasks, finished, executor=executor, workers=workers, scheduler=scheduler,
@@ -360,13 +362,20 @@ def render_dataset(scene: Scene, out: str | Path, *, resume: bool = True, keep_l
 WRITES = ("auto", "client", "workers")
 
 
-def worker_writes(writes: str, executor: str, workers: int | None, scheduler: str | None) -> bool:
+def worker_writes(writes: str, executor: str, workers: int | None, scheduler: str | None,
+                  out: "Path | StorePath | None" = None) -> bool:
     """Whether the workers write their files into the dataset themselves (and send back only
     names, sizes and hashes) rather than send the bytes to this process.  ``auto``: they do in a
     local pool or a Dask ``LocalCluster`` (the same file system), not in this process nor on an
-    external cluster, whose workers may not see the folder (``workers`` says they do)."""
+    external cluster, whose workers may not see the folder (``workers`` says they do).  Never
+    into ``memory://``: it is this process's memory, which no worker process sees."""
     if writes not in WRITES:
         raise UsageError(f"--writes: {writes!r} is not one of {', '.join(WRITES)}")
+    if isinstance(out, StorePath) and out.protocol == "memory":
+        if writes == "workers":
+            raise UsageError(f"--writes workers: {out} is this process's memory, which the workers "
+                             "cannot write into; give --writes client or another --out")
+        return False
     if writes != "auto":
         return writes == "workers"
     return (executor == "dask" and not scheduler) or (executor == "local" and (workers or 1) > 1)
@@ -692,7 +701,10 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
 def _kept(out: Path, dataset: str | Path) -> tuple[str, ...]:
     """The entry of the report folder ``out`` that holds the dataset (``occbench run``'s
     ``OUT/dataset``), kept when the report is replaced; a report cannot replace its dataset."""
-    o, d = Path(out).resolve(), Path(dataset).resolve()
+    d = location(dataset)
+    if isinstance(d, StorePath):         # an object store's dataset is in no report folder
+        return ()
+    o, d = Path(out).resolve(), d.resolve()
     if o == d:
         raise UsageError(f"--out {out}: is the dataset folder; choose another --out")
     return (d.relative_to(o).parts[0],) if d.is_relative_to(o) else ()
@@ -702,7 +714,7 @@ def run(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None = None, 
         progress: bool = True, dataset: str | Path | None = None, **render_kw) -> pd.DataFrame:
     """Render (or resume) the scene's dataset, evaluate every solver, and report into ``out``."""
     out = Path(out)
-    ds_dir = Path(dataset) if dataset else out / "dataset"
+    ds_dir = location(dataset) if dataset else out / "dataset"
     outdir.check_early(out, _kept(out, ds_dir))     # before the render, which may take hours
     render_dataset(scene, ds_dir, progress=progress, **render_kw)
     return evaluate_dataset(ds_dir, out, solvers=solvers, mode=mode, progress=progress)
