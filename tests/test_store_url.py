@@ -90,7 +90,9 @@ def test_a_crash_mid_run_then_a_rerun_gives_the_same_bytes(local, url, monkeypat
     journal = [json.loads(line)["file"] for line in (state_dir(root) / JOURNAL).read_text().splitlines()]
     manifest = json.loads((root / "manifest.json").read_text())
     assert manifest["status"] == "partial" and (root / LOCK).exists()         # the lease still held
-    assert len({*journal, *manifest["files"]}) == 4              # two poses' frames recorded
+    recorded = {*journal, *manifest["files"]}
+    assert len({n for n in recorded if n.startswith("images/")}) == 4   # two poses' frames recorded
+    assert len({n for n in recorded if n.startswith("truth/.centroid_noise")}) == 2   # and their parts
     calls.clear()
     assert render(url) == 0
     assert len(calls) == 2                                        # only the two poses not finished
