@@ -349,3 +349,53 @@ def test_ambient_list_errors_name_the_light():
     with pytest.raises(SceneError) as e:
         scene_from_dict(d)
     assert "room.ambient.1.center_m: the window" in str(e.value), str(e.value)
+
+
+# ------------------------------------------------------------- a lamp below the ceiling
+def desk_lamp_scene(facing: str, h: float = 1.0) -> "object":
+    """ci-small with a plain ceiling, direct light only (max_depth 2), a steady lamp at ``h``."""
+    d = ci_dict()
+    d["room"]["materials"]["ceiling"] = {"reflectance": 0.8}
+    d["room"]["ambient"] = {"type": "fixture", "center_m": [0.7, 1.0], "radius_m": 0.1,
+                            "luminous_flux_lm": 800.0, "height_m": h, "facing": facing}
+    d["poses"] = {"type": "grid", "x_m": {"start": 1.2, "stop": 1.2, "num": 1},
+                  "y_m": {"start": 1.0, "stop": 1.0, "num": 1}, "z_m": 1.2}
+    d["render"].update(max_depth=2, scale=0.25)
+    return scene_from_dict(d)
+
+
+def test_a_lamp_below_the_ceiling_lights_the_side_it_faces():
+    """A Lambertian disk of radius r and radiance L facing up, d below a matt ceiling of
+    reflectance rho: the ceiling straight above it has irradiance pi L r^2 / (r^2 + d^2), so
+    radiance rho L r^2 / (r^2 + d^2) (direct light only); facing down, the disk's unlit back
+    leaves that ceiling dark."""
+    up = desk_lamp_scene("up")
+    lamp = builder.emitters(up)[-1]
+    assert lamp.center[2] == 1.0 and lamp.normal == (0.0, 0.0, 1.0)
+    assert builder.emitters(desk_lamp_scene("down"))[-1].normal == (0.0, 0.0, -1.0)
+    cam = Camera.from_spec(up.camera, up.render.scale)
+    pose = Pose(0, np.array([1.2, 1.0, 1.2]), np.eye(3))
+    H = builder.ceiling_height(up)
+    spot = np.array([[0.7, 1.0, H]])                  # the ceiling straight above the lamp
+    u, v = (int(round(c)) for c in cam.project(spot, pose.R_wc, pose.C)[0])
+    L, r, d = led_radiance(800.0, 0.1), 0.1, H - 1.0
+    want = 0.8 * L * r * r / (r * r + d * d)
+    for facing, expect in (("up", want), ("down", 0.0)):
+        layers = R.render_pose(desk_lamp_scene(facing), cam, pose, spp=256)
+        got = float(layers.ambient[v - 1:v + 2, u - 1:u + 2].mean())
+        assert abs(got - expect) < 0.005 * want, (facing, got, expect)   # (measured: 0.02 %, 0)
+
+
+def test_a_lamp_below_the_ceiling_must_be_below_every_camera():
+    d = desk_lamp_scene("up").to_dict()
+    assert d["room"]["ambient"]["height_m"] == 1.0
+    assert "height_m" not in flicker_scene(None).to_dict()["room"]["ambient"]   # dumps as before
+    for h, msg in ((1.3, "room.ambient.height_m: a lamp at 1.3 m is not below every camera"),
+                   (2.2, "room.ambient.height_m: 2.2 m is not below the LEDs")):
+        d["room"]["ambient"]["height_m"] = h
+        with pytest.raises(SceneError) as e:
+            scene_from_dict(d)
+        assert msg in str(e.value) and "\n" not in str(e.value), str(e.value)
+    d["room"]["ambient"] = {"type": "fixture", "center_m": [0.7, 1.0], "facing": "up"}
+    with pytest.raises(SceneError, match="facing: up needs height_m"):
+        scene_from_dict(d)

@@ -5,7 +5,8 @@ materials of ``room.materials`` (matt or glossy, grey or RGB: :func:`benchmark.t
 Each LED is a downward-facing fixture at ``leds.height_m`` (``leds.shape``: a Mitsuba disk, a
 rectangle for a panel or a linear fixture, a mesh for a ring), turned by ``leds.yaw_deg`` and
 tilted by ``errors.led_tilt``, with the ceiling's (matt) reflectance and an area emitter; an
-ambient fixture (``room.ambient``, one light or a list) is a disk;
+ambient fixture (``room.ambient``, one light or a list) is a disk (on the ceiling, or a lamp at
+its ``height_m`` facing down or up);
 an ambient window is an emitting rectangle :data:`WINDOW_GAP_M` in front of its wall, facing into the
 room, with the walls' diffuse BSDF (dark, it is a piece of wall).  Every disk is present in every
 render (a dark LED is physically a piece of ceiling; with the ceiling's BSDF it is exactly that),
@@ -103,9 +104,9 @@ def emitters(scene: Scene) -> list[Emitter]:
     leds = list(out)
     for k, (name, amb) in enumerate(scene.room.ambients):
         if isinstance(amb, AmbientFixture):
-            z = scene.room.size_m[2]
+            z = scene.room.size_m[2] if amb.height_m is None else amb.height_m
             fix = Emitter(ambient_key(k), np.array([*amb.center_m, z], dtype=float), amb.radius_m,
-                          led_radiance(amb.luminous_flux_lm, amb.radius_m))
+                          led_radiance(amb.luminous_flux_lm, amb.radius_m), normal=amb.normal)
             for e in leds:
                 if (abs(e.center[2] - z) < 1e-3
                         and np.hypot(*(e.center[:2] - fix.center[:2])) < e.radius + fix.radius):

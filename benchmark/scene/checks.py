@@ -115,11 +115,25 @@ def check_fixture(scene: Scene) -> None:
         x, y = amb.center_m
         if not (0 <= x <= W and 0 <= y <= D):
             raise ValueError(f"{key}.center_m: the fixture is outside the room")
-        if abs(L.height_m - H) < 1e-3:     # on the ceiling with the LEDs: must not overlap one
+        if amb.height_m is not None:
+            _check_lamp_below(scene, key, amb.height_m)
+        elif abs(L.height_m - H) < 1e-3:     # on the ceiling with the LEDs: must not overlap one
             d = np.hypot(*(_led_xy(scene) - np.array([x, y])).T)
             if d.min() < L.shape.radius_m + amb.radius_m:
                 raise ValueError(f"{key}: the fixture overlaps LED {int(d.argmin())} on "
                                  "the ceiling")
+
+
+def _check_lamp_below(scene: Scene, key: str, h: float) -> None:
+    """A lamp below the ceiling sits below the LEDs and below every camera centre: then it never
+    stands between a camera and an LED, which the ground truth (furniture only) could not know."""
+    low = next(lo for k, lo, _, _ in _pose_boxes(scene) if k == "z_m")
+    if h >= scene.leds.height_m:
+        raise ValueError(f"{key}.height_m: {h:g} m is not below the LEDs ({scene.leds.height_m:g} m); "
+                         "leave it out for a lamp on the ceiling")
+    if h >= low:
+        raise ValueError(f"{key}.height_m: a lamp at {h:g} m is not below every camera (the lowest "
+                         f"at {low:g} m): it could hide an LED, which the ground truth does not model")
 
 
 def check_window(scene: Scene) -> None:

@@ -120,7 +120,10 @@ class AmbientNone(Strict):
 
 
 class AmbientFixture(Extensible):
-    """A ceiling lamp that broadcasts no id (a distractor: bright, but no id).
+    """A lamp that broadcasts no id (a distractor: bright, but no id): a disk on the ceiling,
+    facing down; or, with ``height_m``, a lamp below it (a desk lamp's head, a floor uplighter)
+    facing ``down`` (the default) or ``up``.  A lamp below the ceiling must be below every
+    camera (the ground truth does not model it hiding an LED: :func:`benchmark.scene.checks.check_fixture`).
 
     Steady, or mains-powered: ``flicker_hz`` (the light's frequency: twice the mains', 100 Hz on
     50 Hz mains, 120 Hz on 60 Hz) with a ``flicker_depth`` d in [0, 1]: its light is
@@ -128,12 +131,14 @@ class AmbientFixture(Extensible):
     percent flicker (max − min) / (max + min); 1: the light goes dark at each trough), the phase
     φ drawn from the scene seed (:func:`benchmark.occ.lamp_waveforms`)."""
 
-    _omit: ClassVar[tuple[str, ...]] = ("flicker_hz", "flicker_depth")
+    _omit: ClassVar[tuple[str, ...]] = ("flicker_hz", "flicker_depth", "height_m", "facing")
 
     type: Literal["fixture"]
     center_m: tuple[Float, Float]
     radius_m: Radius = 0.1
     luminous_flux_lm: Flux = 1000.0
+    height_m: PosFloat | None = None          # None: on the ceiling
+    facing: Literal["down", "up"] | None = None   # None: down
     flicker_hz: Annotated[float, Field(gt=0, le=10_000, allow_inf_nan=False)] | None = None
     flicker_depth: Unit | None = None
 
@@ -142,6 +147,17 @@ class AmbientFixture(Extensible):
         if (self.flicker_hz is None) != (self.flicker_depth is None):
             raise ValueError("flicker_hz and flicker_depth: give both (a flickering lamp) or neither")
         return self
+
+    @model_validator(mode="after")
+    def _facing(self) -> "AmbientFixture":
+        if self.facing == "up" and self.height_m is None:
+            raise ValueError("facing: up needs height_m (a lamp on the ceiling faces down)")
+        return self
+
+    @property
+    def normal(self) -> tuple[float, float, float]:
+        """The side the lamp lights (its disk emits on one side only)."""
+        return (0.0, 0.0, 1.0) if self.facing == "up" else (0.0, 0.0, -1.0)
 
     @property
     def flickers(self) -> bool:
