@@ -388,7 +388,8 @@ def test_capture_rejects_wrong_shape():
 
 
 def test_camera_files_load():
-    for name in ("sm-j730gm-table", "sm-j730gm-front", "pixel-3-rear", "iphone-8-rear"):
+    for name in ("sm-j730gm-table", "sm-j730gm-front", "pixel-3-rear", "iphone-8-rear",
+                 "pixel-3-front-wide"):
         spec = CameraSpec.model_validate(camera_preset(name))
         cal = S.photometric_calibration(spec, scale=0.1)
         assert cal["dn_per_radiance"] > 0
