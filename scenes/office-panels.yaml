@@ -1,45 +1,65 @@
-# DRAFT (issue 18, item 5; the rooms part): an office with ceiling panels in a 1.2 m grid, a glossy
-# table, coloured walls, a mains-flicker lamp and random handheld poses, ids read from the light.
-# The panels are disks of a 60 x 60 cm panel's area (r = 0.3385 m) until the LED shapes exist
-# (rectangle {size_m: [0.6, 0.6]}). The desk lamp is a ceiling fixture for now (room.ambient's
-# fixtures are on the ceiling), beside a window.  The front camera: a phone held to look at its
-# screen points it at the ceiling.  Measured (geometry.visible over the 200 poses): 1.4 panels in
-# view on average, 9.5 % of the frames with 3 or more (a 1.2 m grid seen from hand height).
+# An office as it is (issue 18): 60 x 60 cm LED panels in a 1.2 m grid, a glossy table with a
+# flickering desk lamp on it, coloured walls, a window, a phone held in the hand with its front
+# camera looking up at the ceiling, and ids read from the light.
 #   occbench run scenes/office-panels.yaml --out out/office-panels
-# Chosen: the room, its colours and gloss, the panels' flux (a typical 60 x 60 cm office panel:
-# about 3600 lm), the lamp, the phone and the handheld poses (as office-handheld).
+# Ground truth: each panel's centre.  Frames with a panel cut by the frame edge are flagged
+# (n_cut_frames, rmse_3d_uncut_m); the table's mirror images of the panels and of the lamp carry
+# their own modulation (a glossy surface reflects each light in that light's layer).
+#
+# Every number is chosen unless it says otherwise; why:
+# - the room: a 4.8 x 3.6 m two-desk office under a suspended ceiling 3.0 m high (offices have
+#   2.7 to 3.0 m ceilings); its 0.6 m tiles hold a panel in every other tile each way (the usual
+#   1.2 m grid): 4 x 3 panels over the whole ceiling, so that no pose is under a dark margin.
+# - the camera: the front camera is the one that faces the ceiling while the user looks at the
+#   screen; the widest front camera of its generation (the Pixel 3's wide one, 97 degrees
+#   diagonal: cameras/pixel-3-front-wide.yaml; read raw, as an OCC app would, and because a
+#   JPEG frame's centroid-noise table takes 200 exposures: 250 of the 283 s of one pose), because a 1.2 m grid seen from hand
+#   height is sparse.  Whole panels in view (benchmark.geometry.visible; tests/test_office_panels.py):
+#   over these 20 poses 2.85 on average, 60 % of the frames with 3 or more; over 200 poses 2.9 and
+#   62 %, against 2.0 and 27 % with sm-j730gm-front (88 degrees), 2.0 and 28 % under a 2.7 m
+#   ceiling, and 7 % in the first draft (a 6 x 4.8 x 2.8 m room with the panels in its middle,
+#   sm-j730gm-front).  A frame with fewer than 3 is a failure, as it is in a real office.
+# - the poses: as office-handheld (hand height, a hand's tilt, any heading), still (no motion).
+#   20 poses, spp 4 and led_spp 32 (the default would be 16 x spp = 64) at an eighth of the
+#   camera's resolution (306 x 408 px, a panel about 75 px across): the cost the
+#   leaderboard can pay on a laptop.  Measured on the shared 2-core machine (`occbench render
+#   --poses 2`): 58 s wall, 27 CPU-s (with spp 8 and the JPEG camera: 5 min 44 s, 208 CPU-s).
 schema: occbench/scene-v1
 name: office-panels
-seed: 1
+seed: 20261218
 room:
-  size_m: [6.0, 4.8, 2.8]                   # width, depth, height
+  size_m: [4.8, 3.6, 3.0]                   # width, depth, height
   materials:
     floor: {reflectance: [0.32, 0.22, 0.14], texture: {type: wood}, roughness: 0.3}   # lacquered wood
     walls: {reflectance: [0.78, 0.72, 0.56], texture: {type: paint, contrast: 0.15}}  # warm paint
-    ceiling: {reflectance: 0.85, texture: {type: tiles, scale_m: 0.6}}
+    ceiling: {reflectance: 0.85, texture: {type: tiles, scale_m: 0.6}}               # 0.6 m tiles
   furniture:
-    - {type: table, center_m: [3.0, 2.4], size_m: [1.6, 0.8], yaw_deg: 10,
+    - {type: table, center_m: [2.4, 1.8], size_m: [1.6, 0.8], yaw_deg: 10,
        reflectance: [0.55, 0.55, 0.58], roughness: 0.05}                 # a polished table top
-    - {type: shelf, center_m: [0.8, 0.25], size_m: [1.2, 0.4], height_m: 1.8,
-       reflectance: [0.35, 0.25, 0.2]}
+    - {type: shelf, center_m: [0.2, 1.8], size_m: [1.2, 0.35], yaw_deg: 90, height_m: 1.8,
+       reflectance: [0.35, 0.25, 0.2]}                                   # against wall x0
   ambient:
-    - {type: window, wall: y1, center_m: [3.0, 1.6], size_m: [2.0, 1.2], radiance_w_m2_sr: 30.0}
-    - {type: fixture, center_m: [5.4, 4.2], radius_m: 0.12, luminous_flux_lm: 1200,
-       flicker_hz: 100, flicker_depth: 1.0}   # 50 Hz mains, an unsmoothed driver: full depth
+    # an overcast sky through the glazing: about 3000 cd/m2 (10 W/m2/sr at 300 lm/W)
+    - {type: window, wall: y1, center_m: [2.4, 1.6], size_m: [2.0, 1.2], radiance_w_m2_sr: 10.0}
+    # a desk lamp on the table, its shade's mouth (r = 0.1 m) 0.2 m above the top, facing down,
+    # 500 lm; on 50 Hz mains through an unsmoothed driver: 100 Hz at full depth.  It is below
+    # every camera (z >= 1.0 m), which the scene check requires (it could hide a panel).
+    - {type: fixture, center_m: [1.85, 1.75], radius_m: 0.1, height_m: 0.95, facing: down,
+       luminous_flux_lm: 500, flicker_hz: 100, flicker_depth: 1.0}
 leds:
-  layout: {type: grid, rows: 3, cols: 4, pitch_m: [1.2, 1.2]}
-  height_m: 2.8
-  shape: {type: disk, radius_m: 0.3385}
-  luminous_flux_lm: 3600
-  modulation: {type: frequency, start_hz: 2000, step_hz: 400, duty: 0.5}
-camera: sm-j730gm-front
+  layout: {type: grid, rows: 3, cols: 4, pitch_m: [1.2, 1.2]}   # centred: x 0.6..4.2, y 0.6..3.0
+  height_m: 3.0                             # in the ceiling
+  shape: {type: rectangle, size_m: [0.6, 0.6]}
+  luminous_flux_lm: 3600                    # a typical 60 x 60 cm office panel (3000 to 4000 lm)
+  modulation: {type: frequency, start_hz: 2000, step_hz: 400, duty: 0.5}   # 2.0 to 6.4 kHz
+camera: pixel-3-front-wide
 poses:
   type: random
-  count: 200
+  count: 20
   margin_m: 0.4
-  z_m: [1.0, 1.4]                           # hand height (chosen)
+  z_m: [1.0, 1.4]                           # hand height (as office-handheld)
   tilt_deg: {distribution: normal, sigma_deg: 15, max_deg: 40}
   yaw_deg: [-180, 180]
 imu: {tilt_sigma_deg: 1.0, yaw_sigma_deg: 3.0}
 evaluation: {mode: decoded, fail_threshold_m: 0.25}
-render: {variant: llvm_ad_rgb, spp: 8, max_depth: 3, scale: 0.125}
+render: {variant: llvm_ad_rgb, spp: 4, led_spp: 32, max_depth: 3, scale: 0.125}
