@@ -22,8 +22,9 @@
 # - the poses: as office-handheld (hand height, a hand's tilt, any heading), still (no motion).
 #   20 poses, spp 4 and led_spp 32 (the default would be 16 x spp = 64) at an eighth of the
 #   camera's resolution (306 x 408 px, a panel about 75 px across): the cost the
-#   leaderboard can pay on a laptop.  Measured on the shared 2-core machine (`occbench render
-#   --poses 2`): 58 s wall, 27 CPU-s (with spp 8 and the JPEG camera: 5 min 44 s, 208 CPU-s).
+#   leaderboard can pay on a laptop.  Measured on the shared 2-core machine: `occbench run` 8 min
+#   3 s wall, 329 CPU-s (the render 7 min 39 s, about 20 s a pose; every solver, decoded, ~25 s);
+#   `render --poses 2` 58 s, 27 CPU-s (with spp 8 and a JPEG camera: 5 min 44 s, 208 CPU-s).
 schema: occbench/scene-v1
 name: office-panels
 seed: 20261218
