@@ -6,8 +6,8 @@
 # (n_cut_frames, rmse_3d_uncut_m).  A glossy surface reflects each light in that light's layer, so
 # its mirror images carry the light's modulation; but a front camera looking up never sees the
 # table or the floor (they are below its horizon at any tilt here): their gloss reaches the
-# frames only as light bounced onto the ceiling and walls.  The lamp's 100 Hz shows as faint
-# broad stripes across the walls.
+# frames only as light bounced onto the ceiling and walls (where the panels' own fine stripes
+# show too).
 #
 # Every number is chosen unless it says otherwise; why:
 # - the room: a 4.8 x 3.6 m two-desk office under a suspended ceiling 3.0 m high (offices have
