@@ -211,3 +211,32 @@ def test_stripe_merging_is_the_greedy_rule():
         stats = np.stack([x, y, w, h, w * h], 1)
         for aspect, gap in ((1.0, None), (0.9, 12.0), (1.3, 5.0)):
             assert _merge_pieces(stats, aspect, gap) == plain(stats, aspect, gap), (t, aspect)
+
+
+def test_median_is_numpys():
+    """background.median (one partition) gives np.median's numbers, shapes and types: odd and
+    even counts, ties, every axis, keepdims, NaN."""
+    from benchmark.detect.background import median
+    g = np.random.default_rng(5)
+    for t in range(600):
+        a = g.normal(size=tuple(g.integers(1, 8, size=g.integers(1, 4)))) * 10
+        a = [a.astype(np.float32), a, np.round(a), np.round(a).astype(np.int64)][t % 4]
+        if t % 9 == 0 and a.dtype.kind == "f":
+            a.flat[g.integers(a.size)] = np.nan
+        for axis in [None, -1] + list(range(a.ndim)):
+            for keep in (False, True):
+                got, want = median(a, axis, keep), np.median(a, axis=axis, keepdims=keep)
+                assert type(got) is type(want) and np.shape(got) == np.shape(want)
+                assert np.asarray(got).dtype == np.asarray(want).dtype
+                assert np.array_equal(got, want, equal_nan=True), (a, axis, keep)
+
+
+def test_block_extremes_are_the_blocks():
+    """opening.block_extreme: each f x f block's min / max, partial blocks at the frame's end."""
+    from benchmark.detect.opening import block_extreme
+    g = np.random.default_rng(6)
+    for H, W, f in [(16, 24, 8), (17, 23, 8), (5, 3, 8), (9, 16, 2), (12, 12, 1), (7, 10, 3)]:
+        a = g.normal(size=(H, W)).astype(np.float32)
+        for op, fn in (("min", np.min), ("max", np.max)):
+            want = np.array([[fn(a[y:y + f, x:x + f]) for x in range(0, W, f)] for y in range(0, H, f)])
+            assert np.array_equal(block_extreme(a, f, op), want), (H, W, f, op)

@@ -42,6 +42,22 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return img.astype(np.float32, copy=False)
 
 
+def median(a: np.ndarray, axis: int | None = None, keepdims: bool = False):
+    """``np.median(a, axis, keepdims=keepdims)``, the same numbers, by one partition: the middle
+    value, or the mean of the two middle ones (np.median also partitions for NaN, which costs it
+    several times more; an array with NaN goes to np.median)."""
+    a = np.asarray(a)
+    if axis is None and not keepdims:
+        a, axis = a.ravel(), 0
+    if axis is None or a.shape[axis] == 0 or np.isnan(np.max(a)):
+        return np.median(a, axis=axis, keepdims=keepdims)
+    n = a.shape[axis]
+    k = (n - 1) // 2
+    mid = [k] if n % 2 else [k, k + 1]
+    part = np.partition(a, mid, axis=axis)
+    return np.mean(np.take(part, np.arange(mid[0], mid[-1] + 1), axis=axis), axis=axis, keepdims=keepdims)
+
+
 def background_noise(img: np.ndarray, max_samples: float = 2e6, offset: float = 0.0) -> tuple[float, float]:
     """Robust background level and noise σ (median, 1.4826·MAD), from a subsample of big images
     (a regular grid of about ``max_samples`` pixels); ``offset`` (the black level) is subtracted
@@ -83,7 +99,7 @@ def diff_sigma(img: np.ndarray, lag: int = DEFAULT_PARAMS.noise_lag,
     d = (img[::step, lag:] - img[::step, :-lag]).ravel().astype(np.float64)
     if not d.size:
         return 0.0
-    return float(DIFF_MAD_TO_SIGMA * np.median(np.abs(d - np.median(d))))
+    return float(DIFF_MAD_TO_SIGMA * median(np.abs(d - median(d))))
 
 
 def _block_rows(n: int, block: int) -> tuple[np.ndarray, np.ndarray]:
@@ -177,9 +193,9 @@ def _block_noise(sm: np.ndarray, by: np.ndarray, bx: np.ndarray, lag: int) -> np
         rows = by.ravel()
         d = _as_blocks(sm[np.ix_(rows, x + lag)] - sm[np.ix_(rows, x)], by, bx)
     else:
-        d = _gather_blocks(math.sqrt(2.0) * (sm - np.median(sm)), by, bx)
-    dev = np.abs(d - np.median(d, axis=2, keepdims=True))
-    return median_filter(DIFF_MAD_TO_SIGMA * np.median(dev, axis=2), size=3, mode="nearest")
+        d = _gather_blocks(math.sqrt(2.0) * (sm - median(sm)), by, bx)
+    dev = np.abs(d - median(d, axis=2, keepdims=True))
+    return median_filter(DIFF_MAD_TO_SIGMA * median(dev, axis=2), size=3, mode="nearest")
 
 
 @dataclass
@@ -201,7 +217,7 @@ def photo_blocks(gray: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -> Pho
     B = max(params.bg_block, min(H, W) // 20)
     cy, by = _block_rows(H, B)
     cx, bx = _block_rows(W, B)
-    level = np.median(_gather_blocks(sm, by, bx), axis=2)
+    level = median(_gather_blocks(sm, by, bx), axis=2)
     noise = _block_noise(sm, by, bx, params.noise_lag)
     # a block that stands out, by more than a detection threshold, of the blocks around it and of
     # its nearest ones is lit (a big bulb), not background; the others keep their own level, so

@@ -61,16 +61,33 @@ def opening_upper(sm: np.ndarray, f: int, k: int) -> np.ndarray:
     h = k // 2
     s = max(f // 2, 1)
     sub = sm[::s, ::s]
-    nb_y, nb_x = -(-sm.shape[0] // f), -(-sm.shape[1] // f)
-    r = f // s
-    pad = np.full((nb_y * r, nb_x * r), np.inf, np.float32)
-    pad[:sub.shape[0], :sub.shape[1]] = sub
-    bmin = pad.reshape(nb_y, r, nb_x, r).min(axis=(1, 3))
+    # (every block holds a sample: its first pixel)
+    bmin = block_extreme(np.ascontiguousarray(sub, np.float32), f // s, "min")
     inner, outer = (h - f + 1) // f, (h + f - 1) // f
     if inner < 0:
         return np.full(bmin.shape, np.inf)
     e = cv2.erode(bmin, np.ones((2 * inner + 1, 2 * inner + 1), np.uint8))
     return cv2.dilate(e, np.ones((2 * outer + 1, 2 * outer + 1), np.uint8)).astype(np.float64)
+
+
+_REDUCE = {"min": (np.minimum, cv2.REDUCE_MIN), "max": (np.maximum, cv2.REDUCE_MAX)}
+
+
+def block_extreme(a: np.ndarray, f: int, op: str) -> np.ndarray:
+    """(⌈H/f⌉, ⌈W/f⌉): each f × f block's smallest (``op`` "min") or largest ("max") value, the
+    frame's last blocks partial.  Lines first (a reduction over whole rows), then each row's runs
+    of f (OpenCV's, where they tile the row): the same numbers as any order (no rounding), for
+    values without NaN."""
+    uf, red = _REDUCE[op]
+    H, W = a.shape
+    full = H // f
+    rows = np.empty((-(-H // f), W), a.dtype)
+    uf.reduce(a[:full * f].reshape(full, f, W), axis=1, out=rows[:full])
+    if full < rows.shape[0]:
+        uf.reduce(a[full * f:], axis=0, out=rows[full])
+    if W % f == 0 and a.dtype in (np.float32, np.float64):
+        return cv2.reduce(rows.reshape(-1, f), 1, red).reshape(rows.shape[0], W // f)
+    return uf.reduceat(rows, np.arange(0, W, f), axis=1)
 
 
 def opening_boxes(need: np.ndarray, f: int, H: int, W: int, k: int) -> list[tuple[int, int, int, int]] | None:

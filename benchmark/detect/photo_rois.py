@@ -28,12 +28,11 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 from .background import (Frame, PhotoBlocks, diff_sigma, enlarge, map_lower_bounds, opening_matters,
                          photo_blocks, photo_openings)
-from .opening import raise_to_opening
+from .opening import block_extreme, raise_to_opening
 from .params import DetectParams
 from .segment import group_rois
 
@@ -140,9 +139,4 @@ def _block_box(i: int, shape: tuple[int, int], f: int, H: int, W: int) -> tuple[
 
 def _block_max(a: np.ndarray, f: int) -> np.ndarray:
     """(⌈H/f⌉, ⌈W/f⌉): each f × f block's largest value."""
-    H, W = a.shape
-    if W % f == 0 and a.flags.c_contiguous:
-        cols = cv2.reduce(a.reshape(-1, f), 1, cv2.REDUCE_MAX).reshape(H, W // f)
-    else:
-        cols = np.maximum.reduceat(a, np.arange(0, W, f), axis=1)
-    return np.maximum.reduceat(cols, np.arange(0, H, f), axis=0)
+    return block_extreme(a, f, "max")
