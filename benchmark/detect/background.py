@@ -52,10 +52,13 @@ def median(a: np.ndarray, axis: int | None = None, keepdims: bool = False):
     if axis is None or a.shape[axis] == 0 or np.isnan(np.max(a)):
         return np.median(a, axis=axis, keepdims=keepdims)
     n = a.shape[axis]
-    k = (n - 1) // 2
-    mid = [k] if n % 2 else [k, k + 1]
-    part = np.partition(a, mid, axis=axis)
-    return np.mean(np.take(part, np.arange(mid[0], mid[-1] + 1), axis=axis), axis=axis, keepdims=keepdims)
+    k = n // 2
+    part = np.partition(a, k, axis=axis)
+    mid = np.take(part, [k], axis=axis)
+    if n % 2 == 0:      # the other middle value: the largest of those below (one pass, no partition)
+        mid = np.concatenate([np.max(np.take(part, np.arange(k), axis=axis), axis=axis, keepdims=True),
+                              mid], axis=axis)
+    return np.mean(mid, axis=axis, keepdims=keepdims)
 
 
 def background_noise(img: np.ndarray, max_samples: float = 2e6, offset: float = 0.0) -> tuple[float, float]:
@@ -129,10 +132,11 @@ def _interp_blocks(grid: np.ndarray, centres: np.ndarray, at: np.ndarray, axis: 
         return np.repeat(np.take(grid, [0], axis=axis), len(at), axis=axis)
     i = np.clip(np.searchsorted(centres, at) - 1, 0, len(centres) - 2)
     t = ((at - centres[i]) / (centres[i + 1] - centres[i])).astype(grid.dtype)
-    lo, hi = np.take(grid, i, axis=axis), np.take(grid, i + 1, axis=axis)
+    # (hi − lo from the steps between neighbours: the same differences, taken before gathering)
+    lo, step = np.take(grid, i, axis=axis), np.take(np.diff(grid, axis=axis), i, axis=axis)
     shape = [1] * grid.ndim
     shape[axis] = len(at)
-    return lo + t.reshape(shape) * (hi - lo)
+    return lo + t.reshape(shape) * step
 
 
 def _small_maps(grids: np.ndarray, cy: np.ndarray, cx: np.ndarray, H: int, W: int) -> np.ndarray:
