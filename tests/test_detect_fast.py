@@ -240,3 +240,18 @@ def test_block_extremes_are_the_blocks():
         for op, fn in (("min", np.min), ("max", np.max)):
             want = np.array([[fn(a[y:y + f, x:x + f]) for x in range(0, W, f)] for y in range(0, H, f)])
             assert np.array_equal(block_extreme(a, f, op), want), (H, W, f, op)
+
+
+def test_gray_smoothed_is_the_whole_frames_blur():
+    """background.gray_smoothed (converted and blurred in bands of rows) gives to_gray and
+    OpenCV's blur of the whole grey frame, bit for bit, at band edges and the frame's."""
+    import cv2
+    from benchmark.detect.background import gray_smoothed, to_gray
+    g = np.random.default_rng(7)
+    for (H, W), sigma in [((300, 257), 1.0), ((64, 50), 1.0), ((65, 40), 2.5), ((7, 9), 1.0), ((200, 130), 0.6)]:
+        img = g.integers(0, 256, size=(H, W, 3), dtype=np.uint8)
+        img[H // 3:H // 2] = 255                       # a clipped band across a band edge
+        gray, sm = gray_smoothed(img, sigma)
+        want = to_gray(img)
+        assert np.array_equal(gray, want)
+        assert np.array_equal(sm, cv2.GaussianBlur(want, (0, 0), sigma)), (H, W, sigma)

@@ -42,6 +42,30 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return img.astype(np.float32, copy=False)
 
 
+def gray_smoothed(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`to_gray`, its Gaussian blur by ``sigma``): a colour image converted and blurred a
+    band of rows at a time, each band blurred with the rows its kernel reaches on either side
+    while they are still in the cache.  The same numbers as blurring the whole grey frame:
+    OpenCV's separable filter makes each row from the rows around it only."""
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] == 1:
+        g = to_gray(img)
+        return g, cv2.GaussianBlur(g, (0, 0), sigma)
+    H, W = img.shape[:2]
+    reach = int(4 * sigma) + 2        # ≥ the kernel's radius (round(8σ + 1) | 1 taps on floats)
+    g, sm = np.empty((H, W), np.float32), np.empty((H, W), np.float32)
+    done = 0
+    for r in range(0, H, 2 * _GRAY_ROWS):
+        end = min(r + 2 * _GRAY_ROWS, H)
+        g[r:end] = to_gray(img[r:end])
+        top = H if end == H else end - reach          # rows whose neighbours are all converted
+        if top > done:
+            a, b = max(done - reach, 0), min(top + reach, H)
+            sm[done:top] = cv2.GaussianBlur(g[a:b], (0, 0), sigma)[done - a:top - a]
+            done = top
+    return g, sm
+
+
 def median(a: np.ndarray, axis: int | None = None, keepdims: bool = False):
     """``np.median(a, axis, keepdims=keepdims)``, the same numbers, by one partition: the middle
     value, or the mean of the two middle ones (np.median also partitions for NaN, which costs it
@@ -211,11 +235,14 @@ class PhotoBlocks:
     opening: int
 
 
-def photo_blocks(gray: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -> PhotoBlocks:
-    """The smoothed photo and its block maps (see :func:`photo_background`)."""
+def photo_blocks(gray: np.ndarray, params: DetectParams = DEFAULT_PARAMS,
+                 sm: np.ndarray | None = None) -> PhotoBlocks:
+    """The smoothed photo (``sm``, if made already) and its block maps (see
+    :func:`photo_background`)."""
     from scipy.ndimage import median_filter
 
-    sm = cv2.GaussianBlur(gray, (0, 0), params.photo_blur)
+    if sm is None:
+        sm = cv2.GaussianBlur(gray, (0, 0), params.photo_blur)
     H, W = sm.shape
     # bulbs' sizes in pixels grow with the photo's
     B = max(params.bg_block, min(H, W) // 20)
@@ -234,8 +261,8 @@ def photo_blocks(gray: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -> Pho
                        params.bg_span * B // 2 | 1)
 
 
-def photo_background(gray: np.ndarray, params: DetectParams = DEFAULT_PARAMS
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def photo_background(gray: np.ndarray, params: DetectParams = DEFAULT_PARAMS,
+                     sm: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """A photo (grey, float32) prepared for segmentation: (smoothed minus background, background
     map, noise σ map of the smoothed image, noise σ of the pixels).
 
@@ -249,7 +276,7 @@ def photo_background(gray: np.ndarray, params: DetectParams = DEFAULT_PARAMS
     the photo opened by a square of half the span, which keeps a window's sharp edges (bright
     things wider than that are background, narrower ones are not).
     :mod:`~benchmark.detect.photo_rois` makes the same maps on a big photo's regions of interest."""
-    pb = photo_blocks(gray, params)
+    pb = photo_blocks(gray, params, sm)
     sm = pb.sm
     H, W = sm.shape
     both = enlarge(pb.small, H, W)
@@ -367,6 +394,7 @@ class Frame:
     peak_min: float = 0.0              # a blob's brightest pixel must reach this
     saturation_dn: float | None = None
     rois: list | None = None           # a big photo's regions of interest (photo_rois), if made
+    smooth: np.ndarray | None = None   # a photo's ``img`` blurred by ``photo_blur``, if made
 
     def gray(self, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
         """Grey values (float32, black subtracted) of a box."""
@@ -400,10 +428,14 @@ def prepare(image_dn: np.ndarray, black_level: float, saturation_dn: float | Non
     if regions:
         fr = _regions_frame(raw, black_level)
     else:
-        img = to_gray(raw)
+        smooth = None
+        if photo and black_level == 0:
+            img, smooth = gray_smoothed(raw, params.photo_blur)
+        else:
+            img = to_gray(raw)
         if black_level != 0 or np.shares_memory(img, raw):   # (x − 0 is x: no copy for it)
-            img = img - np.float32(black_level)
-        fr = Frame(raw, black_level, photo, False, *img.shape, img=img)
+            img, smooth = img - np.float32(black_level), None
+        fr = Frame(raw, black_level, photo, False, *img.shape, img=img, smooth=smooth)
     fr.saturation_dn = saturation_dn
     if saturation_dn is None and not photo:
         fr.saturation_dn = (raw_saturation(fr.src, fr.top) if regions
@@ -437,7 +469,7 @@ def _regions_frame(raw: np.ndarray, black_level: float) -> Frame:
 
 
 def _photo_levels(fr: Frame, params: DetectParams) -> None:
-    seg, fr.bgmap, noise, fr.sigma_px = photo_background(fr.img, params)
+    seg, fr.bgmap, noise, fr.sigma_px = photo_background(fr.img, params, fr.smooth)
     fr.bg = 0.0
     fr.peak = float(seg.max()) if seg.size else 0.0
     # segmented in units of the local threshold (noise varies across a photo; it is never below

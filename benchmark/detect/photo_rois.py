@@ -46,7 +46,7 @@ def photo_levels(fr: Frame, aspect: float, params: DetectParams) -> bool:
     """A big photo's maps (``fr.seg``, ``fr.bgmap``, ``fr.thr_map``: exact in ``fr.rois``, zero
     elsewhere), its peak and noise, as the whole-frame path makes them; False (``fr``
     untouched) where the whole frame must be made instead."""
-    pb = photo_blocks(fr.img, params)
+    pb = photo_blocks(fr.img, params, fr.smooth)
     f, H, W = params.roi_factor, fr.H, fr.W
     lower = map_lower_bounds(pb.small, H, W, f)
     excess = _block_max(pb.sm, f) - lower[..., 0]      # ≥ smoothed minus background, per block
