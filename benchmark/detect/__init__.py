@@ -43,7 +43,9 @@ each region, on that region's pixels only.  A big photo (≥ ``roi_min_pixels``)
 noise and threshold maps made only in the regions a blob can be in (bounds per block say where),
 to the same numbers (:mod:`~benchmark.detect.photo_rois`); the opening under a photo's background
 map is made only where it can rise above the smooth map (:mod:`~benchmark.detect.opening`), and
-stripe pieces are merged with their pair matrix kept from step to step.  The disk fit's Jacobian
+stripe pieces are merged with their pair matrix kept from step to step; a colour photo is
+converted to grey and smoothed band by band, its block medians come from one partition each
+(all to the same numbers as the straightforward way).  The disk fit's Jacobian
 is batched, and evaluated near the ellipse's edge only.
 """
 from __future__ import annotations
