@@ -28,12 +28,11 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 from .background import (Frame, PhotoBlocks, diff_sigma, enlarge, map_lower_bounds, opening_matters,
                          photo_blocks, photo_openings)
-from .opening import raise_to_opening
+from .opening import block_extreme, raise_to_opening
 from .params import DetectParams
 from .segment import group_rois
 
@@ -47,7 +46,7 @@ def photo_levels(fr: Frame, aspect: float, params: DetectParams) -> bool:
     """A big photo's maps (``fr.seg``, ``fr.bgmap``, ``fr.thr_map``: exact in ``fr.rois``, zero
     elsewhere), its peak and noise, as the whole-frame path makes them; False (``fr``
     untouched) where the whole frame must be made instead."""
-    pb = photo_blocks(fr.img, params)
+    pb = photo_blocks(fr.img, params, fr.smooth)
     f, H, W = params.roi_factor, fr.H, fr.W
     lower = map_lower_bounds(pb.small, H, W, f)
     excess = _block_max(pb.sm, f) - lower[..., 0]      # ≥ smoothed minus background, per block
@@ -140,9 +139,4 @@ def _block_box(i: int, shape: tuple[int, int], f: int, H: int, W: int) -> tuple[
 
 def _block_max(a: np.ndarray, f: int) -> np.ndarray:
     """(⌈H/f⌉, ⌈W/f⌉): each f × f block's largest value."""
-    H, W = a.shape
-    if W % f == 0 and a.flags.c_contiguous:
-        cols = cv2.reduce(a.reshape(-1, f), 1, cv2.REDUCE_MAX).reshape(H, W // f)
-    else:
-        cols = np.maximum.reduceat(a, np.arange(0, W, f), axis=1)
-    return np.maximum.reduceat(cols, np.arange(0, H, f), axis=0)
+    return block_extreme(a, f, "max")
