@@ -140,7 +140,7 @@ def compare_results(expected: Path, actual: Path, scenes: Sequence[str]) -> list
                             f"{'only in the committed file' if r._merge == 'left_only' else 'new in a fresh run'}")
         m = m[m["_merge"] == "both"]
         for col in a.columns:
-            if col in key or col in CHECK_IGNORED or not np.issubdtype(a[col].dtype, np.number):
+            if col in key or col in CHECK_IGNORED or not pd.api.types.is_numeric_dtype(a[col]):
                 continue
             x, y = m[col].to_numpy(float), m[f"{col}_new"].to_numpy(float)
             atol = CHECK_ATOL_M if col.endswith("_m") else 1e-9
