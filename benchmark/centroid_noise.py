@@ -462,8 +462,9 @@ class NoiseTable:
 
 def _read_csv(loc) -> pd.DataFrame:
     """A CSV of the dataset, in a folder or in a store (:mod:`benchmark.store`)."""
-    import io
-    return pd.read_csv(io.BytesIO(loc.read_bytes()))
+    from .store import open_bin
+    with open_bin(loc) as f:
+        return pd.read_csv(f)
 
 
 def read_table(ds) -> pd.DataFrame | None:
