@@ -77,6 +77,12 @@ def _window_light(box, xx: np.ndarray, yy: np.ndarray) -> np.ndarray:
     return cv2.GaussianBlur(light, (0, 0), 2.0)
 
 
+def _bulb_box(cu: float, cv: float, reach: float, H: int, W: int) -> tuple[slice, slice]:
+    """The image rows and columns within ``reach`` px of a bulb's centre."""
+    return (slice(max(int(cv - reach), 0), min(int(cv + reach) + 1, H)),
+            slice(max(int(cu - reach), 0), min(int(cu + reach) + 1, W)))
+
+
 def _add_bulb(lin, box, xx, yy, cu, cv, r, aspect, rot, glow_px, light) -> None:
     """A bulb at (cu, cv), radius r (px), seen a little off-axis (``aspect``, turned by ``rot``):
     a soft-edged disk (about a pixel of anti-aliasing and lens blur) with a bright core and a glow
@@ -148,9 +154,7 @@ def phone_photo(seed: int, *, width: int = 2016, height: int = 1512, row_time_s:
         rot = float(g.uniform(0, np.pi))
         glow_px = float(g.uniform(4, 15))
         # the bulb's light beyond 26 glow lengths is below 1e-12: the box around it holds the rest
-        reach = r + 26.0 * glow_px
-        box = (slice(max(int(cv - reach), 0), min(int(cv + reach) + 1, H)),
-               slice(max(int(cu - reach), 0), min(int(cu + reach) + 1, W)))
+        box = _bulb_box(cu, cv, r + 26.0 * glow_px, H, W)
         w = _line_weight(f, float(g.uniform(0.35, 0.65)), float(g.uniform(0, 1 / f)), t_lines,
                          exposure, float(g.uniform(2e-6, 1.5e-5)), float(g.uniform(0.0, 0.06)))
         _add_bulb(lin, box, xx, yy, cu, cv, r, aspect, rot, glow_px,
@@ -193,9 +197,7 @@ def pose_photo(camera, R_wc, C, positions, freqs, seed: int, *, radius_px: float
     centres, radii = {}, {}
     for i, ((cu, cv), f) in enumerate(zip(uv, freqs)):
         glow_px = float(g.uniform(4, 10))
-        reach = radius_px + 26.0 * glow_px
-        box = (slice(max(int(cv - reach), 0), min(int(cv + reach) + 1, H)),
-               slice(max(int(cu - reach), 0), min(int(cu + reach) + 1, W)))
+        box = _bulb_box(cu, cv, radius_px + 26.0 * glow_px, H, W)
         w = _line_weight(f, float(g.uniform(0.4, 0.6)), float(g.uniform(0, 1 / f)), t_lines,
                          exposure, float(g.uniform(2e-6, 1e-5)), float(g.uniform(0.0, 0.04)))
         _add_bulb(lin, box, xx, yy, cu, cv, radius_px, 1.0, 0.0, glow_px,
