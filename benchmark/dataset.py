@@ -25,7 +25,7 @@ import pandas as pd
 
 from .camera import Camera
 from . import shards
-from .geometry import LedMap
+from .geometry import LedMap, intensity_profile
 from .records import ImageFile, ShardMember
 from .scene import Scene, SceneError, scene_from_dict
 from .store import StorePath, location, open_bin, state_dir, take_lease
@@ -765,7 +765,7 @@ def leds_from_table(df: pd.DataFrame, scene: Scene | None = None) -> LedMap:
     flux = np.full(len(df), scene.leds.luminous_flux_lm) if scene is not None else None
     return LedMap(ids=df["led_id"].to_numpy(int), positions=df[["x_m", "y_m", "z_m"]].to_numpy(float),
                   radius_m=df["radius_m"].to_numpy(float), frequency_hz=df["frequency_hz"].to_numpy(float),
-                  luminous_flux_lm=flux)
+                  luminous_flux_lm=flux, intensity_profile=intensity_profile(scene) if scene is not None else None)
 
 
 def parse_ids(s: str) -> list[int]:

@@ -43,6 +43,9 @@ class LedMap:
     frequency_hz: np.ndarray   # (N,) 0 where not frequency-modulated
     luminous_flux_lm: np.ndarray | None = None   # (N,) for photometric solvers
     normals: np.ndarray | None = None   # (N, 3) emitting directions of tilted fixtures; None: straight down
+    # the fixtures' angular profile, (angles_deg, relative_intensity) of ``leds.diffuser``'s table,
+    # for photometric solvers (benchmark.photometry.radiant_intensity); None: Lambertian
+    intensity_profile: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -143,7 +146,15 @@ def led_map(scene: Scene) -> LedMap:
     # (radius_m: a disk's radius; another shape's circumradius, the disk that holds it)
     return LedMap(ids=np.arange(n), positions=pos, radius_m=np.full(n, scene.leds.shape.radius_m),
                   frequency_hz=freq, luminous_flux_lm=np.full(n, scene.leds.luminous_flux_lm),
-                  normals=normals)
+                  normals=normals, intensity_profile=intensity_profile(scene))
+
+
+def intensity_profile(scene: Scene):
+    """``LedMap.intensity_profile`` of a scene: its diffuser's table, or None (Lambertian)."""
+    d = scene.leds.diffuser
+    if d is None or d.type != "table":
+        return None
+    return tuple(d.angles_deg), tuple(d.relative_intensity)
 
 
 def poses(scene: Scene, limit: int | None = None) -> list[Pose]:

@@ -38,6 +38,21 @@ def shape_radiance(luminous_flux_lm: float, shape, diffuser=None) -> float:
     return luminous_flux_lm / (LUMINOUS_EFFICACY_LM_PER_W * math.pi * shape.area_m2)
 
 
+def radiant_intensity(luminous_flux_lm, cos_phi, profile=None):
+    """Radiant intensity (W sr⁻¹) of a flat fixture of luminous flux Φ towards the angle φ from its
+    normal, whatever its shape and size (far field): Lambertian, ``Φ cos φ / (K π)``; with a table
+    ``profile`` ``(angles_deg, relative_intensity)`` (``leds.diffuser``), ``Φ t(φ) / (K 2π ∫ t sin θ
+    dθ)``.  It is what the renderer emits (:func:`shape_radiance` times the area, times cos φ or
+    t(φ) / t(0)), so that an RSS solver's model is the renderer's."""
+    cos_phi = np.clip(np.asarray(cos_phi, dtype=float), 0.0, 1.0)
+    if profile is None:
+        return np.asarray(luminous_flux_lm, dtype=float) * cos_phi / (LUMINOUS_EFFICACY_LM_PER_W * math.pi)
+    angles, t = (np.asarray(x, dtype=float) for x in profile)
+    rel = np.interp(np.degrees(np.arccos(cos_phi)), angles, t)
+    return np.asarray(luminous_flux_lm, dtype=float) * rel / (
+        LUMINOUS_EFFICACY_LM_PER_W * 2 * math.pi * profile_integral(angles, t))
+
+
 def profile_integral(angles_deg, values) -> float:
     """∫₀^{π/2} t(θ) sin θ dθ of the piecewise-linear t through (``angles_deg``, ``values``),
     exactly: on each piece t = a + bθ, and ∫ (a + bθ) sin θ dθ = −a cos θ + b (sin θ − θ cos θ)."""

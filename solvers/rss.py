@@ -12,9 +12,11 @@ Photometric contract (``Observation.photometric``, written by ``benchmark.sensor
 * ``modulation_mean`` (optional, default 1): the LEDs' mean emitted fraction over an exposure
   (a square-wave id's duty cycle) when the flux has not already been corrected for it.
 
-Each LED is a downward Lambertian disk (``LedMap.luminous_flux_lm`` Φ, ``radius_m``): radiance
-``L = Φ / (K π A)`` (``benchmark.photometry.led_radiance``), on-axis intensity ``I₀ = L A`` and
-``I(φ) = I₀ cos φ`` with ``cos φ = h / d`` for the height difference ``h``.  So
+Each LED is a downward flat fixture of luminous flux Φ (``LedMap.luminous_flux_lm``), of radiant
+intensity ``I(φ)`` towards the angle φ from straight down, ``cos φ = h / d`` for the height
+difference ``h`` (``benchmark.photometry.radiant_intensity``, the renderer's own model): Lambertian,
+``I(φ) = I₀ cos φ`` with ``I₀ = Φ / (K π)`` whatever its shape and size, or the fixtures' diffuser
+table (``LedMap.intensity_profile``).  So, Lambertian,
 
     F = κ · m · I₀ · (h / d) · cos θ · |det J_d|^a / d²    ⇒    d³ = κ m I₀ h cos θ |det J_d|^a / F
 
@@ -42,17 +44,17 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from benchmark.records import Estimate, Observation
-from benchmark.photometry import led_radiance
+from benchmark.photometry import radiant_intensity
 
 from . import _common as cm
 
 
 @dataclass
 class RssTrilateration:
-    """2-D trilateration from each LED's received flux (Lambertian model, known camera height)."""
+    """2-D trilateration from each LED's received flux (the fixtures' intensity profile, known camera height)."""
 
     name: ClassVar[str] = "rss_trilateration"
-    description: ClassVar[str] = "2-D RSS: blob fluxes -> Lambertian ranges -> trilateration (known height)"
+    description: ClassVar[str] = "2-D RSS: blob fluxes -> ranges (Lambertian or the diffuser's profile) -> trilateration (known height)"
     inputs: ClassVar[str] = "fluxes"
 
     camera_z_m: float = 0.0
@@ -90,38 +92,42 @@ class RssTrilateration:
         idx = np.searchsorted(obs.leds.ids, p.ids) if np.all(np.diff(obs.leds.ids) > 0) else \
             np.array([int(np.nonzero(obs.leds.ids == i)[0][0]) for i in p.ids])
         phi = np.asarray(obs.leds.luminous_flux_lm, dtype=float)[idx]
-        rad = np.asarray(obs.leds.radius_m, dtype=float)[idx]
-        I0 = np.array([led_radiance(f, r) for f, r in zip(phi, rad)]) * np.pi * rad ** 2
+        profile = obs.leds.intensity_profile
         cos_t = p.bearings[:, 2]
         a = float(cal.get("distortion_area_exponent", 1.0))
         jac = np.abs(np.linalg.det(obs.camera._distort_jacobian(p.xn))) ** a if a else 1.0
         kappa = float(cal["flux_per_intensity"]) * float(cal.get("modulation_mean", 1.0))
         hh = h[k]
         F = flux[k]
-        Ak = kappa * I0 * hh * cos_t * jac            # F_i = A_i / d_i³
+        cam_k = kappa * cos_t * jac                   # F_i = cam_k_i · I_i(φ) / d_i²
         L = obs.leds.positions
         lo = np.array([L[:, 0].min(), L[:, 1].min()]) - self.margin_m
         hi = np.array([L[:, 0].max(), L[:, 1].max()]) + self.margin_m
         fit_scale = self.fit_scale and len(p) >= 4
 
-        def res(v):
-            d2 = ((q - v[:2]) ** 2).sum(1) + hh ** 2
-            return np.log(F) - np.log(Ak) + 1.5 * np.log(d2) - (v[2] if fit_scale else 0.0)
+        def log_model(V):                             # V (..., 2) → log F̂ (..., n)
+            d2 = ((q - np.asarray(V)[..., None, :]) ** 2).sum(-1) + hh ** 2
+            intensity = radiant_intensity(phi, hh / np.sqrt(d2), profile)
+            return np.log(cam_k * np.maximum(intensity, 1e-300)) - np.log(d2)
 
-        def jacf(v):
+        def res(v):
+            return np.log(F) - log_model(v[:2]) - (v[2] if fit_scale else 0.0)
+
+        def jacf(v):           # Lambertian: log F̂ = const − 1.5 log d²
             d2 = ((q - v[:2]) ** 2).sum(1) + hh ** 2
             J = 3.0 * (v[:2] - q) / d2[:, None]
             return np.column_stack([J, -np.ones(len(q))]) if fit_scale else J
 
-        # start: the classical closed form (ranges, then linearised trilateration), and a coarse grid
-        d = np.cbrt(Ak / F)
+        # start: the classical closed form (Lambertian ranges, then linearised trilateration; for a
+        # diffuser table only a start) and the best point of a coarse grid under the full model
+        d = np.cbrt(cam_k * radiant_intensity(phi, 1.0) * hh / F)
         r = np.sqrt(np.maximum(d ** 2 - hh ** 2, 0.0))
         A = -2 * (q - q.mean(0))
         b = r ** 2 - (r ** 2).mean() - ((q ** 2).sum(1) - (q ** 2).sum(1).mean())
         xy0, *_ = np.linalg.lstsq(A, b, rcond=None)
         gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 25), np.linspace(lo[1], hi[1], 25))
         G = np.column_stack([gx.ravel(), gy.ravel()])
-        rg = np.log(F)[None] - np.log(Ak)[None] + 1.5 * np.log(((q[None] - G[:, None]) ** 2).sum(-1) + hh ** 2)
+        rg = np.log(F)[None] - log_model(G)
         if fit_scale:
             rg = rg - rg.mean(1, keepdims=True)
         starts = [xy0, G[int(np.argmin((rg ** 2).sum(1)))]]
@@ -131,7 +137,8 @@ class RssTrilateration:
             v0 = np.append(xy, np.mean(res(np.append(xy, 0.0)))) if fit_scale else np.asarray(xy, float)
             if not np.all(np.isfinite(v0)):
                 continue
-            sol = least_squares(res, v0, jac=jacf, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            sol = least_squares(res, v0, jac=jacf if profile is None else "2-point", method="lm",
+                                xtol=1e-15, ftol=1e-15, gtol=1e-15)
             nfev += int(sol.nfev)
             if best is None or sol.cost < best.cost:
                 best = sol

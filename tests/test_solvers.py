@@ -260,6 +260,66 @@ def test_rss_needs_its_calibration_and_unsaturated_blobs():
     assert not e.ok and "unsaturated" in e.info["reason"]
 
 
+PANEL_TABLE = {"type": "table", "angles_deg": [0, 30, 60, 90], "relative_intensity": [2.0, 1.8, 0.6, 0.0]}
+
+
+def _table_observation(cam, C, R, ids, leds):
+    """Noise-free fluxes of 0.6 m square panels with PANEL_TABLE's diffuser, from what the renderer
+    emits: radiance L₀ t(φ) / (t(0) cos φ) (benchmark.photometry.shape_radiance) over the panel's
+    projected area A cos φ; the camera's side of the rss contract as in :func:`observe`."""
+    from benchmark.photometry import shape_radiance
+    from benchmark.scene.schema import Diffuser, RectangleShape as Rectangle
+    shape, diff = Rectangle(type="rectangle", size_m=[0.6, 0.6]), Diffuser(**PANEL_TABLE)
+    X = leds.lookup(ids)
+    Xc = world_to_camera(X, R, C)
+    d = np.linalg.norm(Xc, axis=1)
+    phi = np.degrees(np.arccos((X[:, 2] - C[2]) / d))
+    t = np.interp(phi, PANEL_TABLE["angles_deg"], PANEL_TABLE["relative_intensity"])
+    intensity = shape_radiance(500.0, shape, diff) * shape.area_m2 * t / PANEL_TABLE["relative_intensity"][0]
+    xn = Xc[:, :2] / Xc[:, 2:]
+    jac = np.abs(np.linalg.det(cam._distort_jacobian(xn)))
+    flux = KAPPA * intensity * (Xc[:, 2] / d) * jac / d ** 2
+    return Observation("t", Detections.from_points(ids, cam.project_cam(Xc), flux), cam, leds, None, None,
+                       {"flux_per_intensity": KAPPA})
+
+
+def test_rss_ranges_from_the_fixtures_diffuser_profile():
+    """A panel behind a diffuser that is not Lambertian (PANEL_TABLE): rss recovers the exact
+    position when the map carries the profile, and is centimetres off when it assumes Lambertian."""
+    from dataclasses import replace
+    cam = CAMERAS["paper"]
+    prof = (tuple(PANEL_TABLE["angles_deg"]), tuple(PANEL_TABLE["relative_intensity"]))
+    leds = replace(LEDS, intensity_profile=prof)
+    g = np.random.default_rng(21)
+    s = make_solver("rss_trilateration", camera_z_m=0.0)
+    for k in range(4):
+        C, R, vis = random_pose(g, cam, 5, z=(0, 0))
+        e = s.solve(_table_observation(cam, C, R, vis, leds))
+        assert e.ok and np.linalg.norm(e.position_m - C) < 1e-6, (k, e.info)
+        o = _table_observation(cam, C, R, vis, leds)
+        lamb = s.solve(Observation("l", o.detections, cam, LEDS, None, None, o.photometric))
+        assert not lamb.ok or np.linalg.norm(lamb.position_m - C) > 0.01, k
+
+
+def test_radiant_intensity_is_what_the_renderer_emits():
+    """photometry.radiant_intensity (the rss model) against the renderer's radiance times the
+    fixture's projected area: a Lambertian disk, a Lambertian panel and a panel with a table."""
+    from benchmark.photometry import radiant_intensity, shape_radiance
+    from benchmark.scene.schema import Diffuser, DiskShape as Disk, RectangleShape as Rectangle
+    cos_phi = np.cos(np.radians([0.0, 20.0, 45.0, 70.0]))
+    disk = Disk(type="disk", radius_m=0.05)
+    panel = Rectangle(type="rectangle", size_m=[0.6, 0.3])
+    for shape in (disk, panel):
+        np.testing.assert_allclose(radiant_intensity(800.0, cos_phi),
+                                   shape_radiance(800.0, shape) * shape.area_m2 * cos_phi, rtol=1e-12)
+    diff = Diffuser(**PANEL_TABLE)
+    t = np.interp(np.degrees(np.arccos(cos_phi)), PANEL_TABLE["angles_deg"], PANEL_TABLE["relative_intensity"])
+    prof = (PANEL_TABLE["angles_deg"], PANEL_TABLE["relative_intensity"])
+    np.testing.assert_allclose(radiant_intensity(800.0, cos_phi, prof),
+                               shape_radiance(800.0, panel, diff) * panel.area_m2 * t
+                               / PANEL_TABLE["relative_intensity"][0], rtol=1e-12)
+
+
 # ------------------------------------------------------------------------- mislabelled LED
 def test_a_mislabelled_led_among_seven_is_survived_by_ransac_and_refused_by_the_others():
     cam = CAMERAS["distorted"]
