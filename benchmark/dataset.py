@@ -427,6 +427,9 @@ TABLES: dict[str, dict[str, str]] = {
 OPTIONAL_TABLES: dict[str, dict[str, str]] = {
     "truth/leds.csv": TABLES["leds.csv"],
     "truth/placement.csv": {"frame_id": "int", "x_m": "float", "y_m": "float", "z_m": "float"},
+    # the LEDs' mirror images in view in a room with a glossy plane (benchmark.mirrors)
+    "truth/mirror_images.csv": {"frame_id": "int", "led_id": "int", "surface": "str", "u_px": "float",
+                                "v_px": "float", "whole": "int"},
 }
 MOTION_TYPES = {c: "float" for c in ("vx_m_s", "vy_m_s", "vz_m_s", "wx_rad_s", "wy_rad_s", "wz_rad_s")}
 
@@ -523,6 +526,13 @@ class Dataset:
             return self.leds
         return leds_from_table(read_table(self.root / "truth/leds.csv", OPTIONAL_TABLES["truth/leds.csv"]),
                                self.scene)
+
+    def mirror_images(self) -> pd.DataFrame | None:
+        """The LEDs' mirror images in view per frame (:mod:`benchmark.mirrors`), or None where the
+        room has no glossy plane (or the dataset was made before they were listed)."""
+        if "truth/mirror_images.csv" not in self.manifest["files"]:
+            return None
+        return read_table(self.root / "truth/mirror_images.csv", OPTIONAL_TABLES["truth/mirror_images.csv"])
 
     def placement(self) -> pd.DataFrame | None:
         """The marked points an experiment records as ground truth (``errors.placement``), or None."""

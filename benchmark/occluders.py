@@ -49,11 +49,25 @@ def _rot(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def primitives(furniture) -> list:
+def board_box(f, room_size_m) -> Box:
+    """A board's slab: its back on its wall, its face ``thickness_m`` into the room."""
+    W, D = room_size_m[0], room_size_m[1]
+    (a, z), (w, h), t = f.center_m, f.size_m, f.thickness_m
+    x, y, yaw = {"x0": (t / 2, a, math.pi / 2), "x1": (W - t / 2, a, math.pi / 2),
+                 "y0": (a, t / 2, 0.0), "y1": (a, D - t / 2, 0.0)}[f.wall]
+    return Box(np.array([x, y, z]), np.array([w / 2, t / 2, h / 2]), yaw, f.reflectance,
+               (f.roughness, f.specular))
+
+
+def primitives(furniture, room_size_m=None) -> list:
     """The solids of ``room.furniture`` items (tables: a top on four legs; shelves: a box; a
-    person: a cylinder body and a sphere head)."""
+    person: a cylinder body and a sphere head; a board: a slab on its wall, which needs the
+    room's ``room_size_m``)."""
     out: list = []
     for f in furniture:
+        if f.type == "board":
+            out.append(board_box(f, room_size_m))
+            continue
         (x, y), yaw = f.center_m, math.radians(getattr(f, "yaw_deg", 0.0))
         rho = f.reflectance
         fin = (getattr(f, "roughness", None), getattr(f, "specular", None))
@@ -79,8 +93,13 @@ def primitives(furniture) -> list:
     return out
 
 
-def footprint(f) -> np.ndarray:
-    """(k, 2) points whose convex hull holds the item's footprint on the floor."""
+def footprint(f, room_size_m=None) -> np.ndarray:
+    """(k, 2) points whose convex hull holds the item's footprint on the floor (a board's needs
+    the room's ``room_size_m``)."""
+    if f.type == "board":
+        b = board_box(f, room_size_m)
+        corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * b.half[:2]
+        return corners @ _rot(b.yaw)[:2, :2].T + b.center[:2]
     (x, y) = f.center_m
     if f.type == "person":
         r = f.radius_m
@@ -146,7 +165,8 @@ def _hits_sphere(o: np.ndarray, d: np.ndarray, s: Sphere) -> np.ndarray:
 
 
 def blocked(origin: np.ndarray, targets: np.ndarray, prims: list) -> np.ndarray:
-    """(n,) whether the segment from ``origin`` to each of ``targets`` (n, 3) crosses a solid."""
+    """(n,) whether the segment from ``origin`` (3,), or one origin per target (n, 3), to each
+    of ``targets`` (n, 3) crosses a solid."""
     targets = np.asarray(targets, dtype=float).reshape(-1, 3)
     o = np.broadcast_to(np.asarray(origin, dtype=float), targets.shape)
     d = targets - o
@@ -164,7 +184,7 @@ def blocked(origin: np.ndarray, targets: np.ndarray, prims: list) -> np.ndarray:
 def occluded(scene, pose, leds) -> np.ndarray:
     """(N,) whether furniture hides (even in part) each LED of ``leds`` (a LedMap) from ``pose``."""
     n = len(leds.positions)
-    prims = primitives(scene.room.furniture)
+    prims = primitives(scene.room.furniture, scene.room.size_m)
     if not prims or n == 0:
         return np.zeros(n, dtype=bool)
     t = np.linspace(0, 2 * np.pi, RIM_RAYS, endpoint=False)
@@ -182,7 +202,7 @@ def mitsuba_shapes(scene, mi) -> dict:
     from .textures import bsdf as surface_bsdf
     T = mi.ScalarTransform4f
     out = {}
-    for k, p in enumerate(primitives(scene.room.furniture)):
+    for k, p in enumerate(primitives(scene.room.furniture, scene.room.size_m)):
         key = f"furniture_{k:03d}"
         bsdf = surface_bsdf(mi, scene.seed, key, p.reflectance, roughness=p.finish[0],
                             specular=p.finish[1])

@@ -25,9 +25,9 @@ from tqdm import tqdm
 from solvers import available_solvers
 
 from . import estimates as est_table
-from . import geometry, harness, outdir, scoring
+from . import geometry, harness, mirrors, outdir, scoring
 from .camera import Camera
-from .dataset import Dataset, DatasetWriter, atomic_write, open_dataset, sha256_file
+from .dataset import OPTIONAL_TABLES, Dataset, DatasetWriter, atomic_write, open_dataset, sha256_file
 from .errors import DatasetError, DetectError, UsageError
 from .executor import check_scheduler, run_tasks
 from .geometry import Pose, led_map, visible
@@ -47,6 +47,8 @@ from .sensor import Sensor, compose, encode, photometric_calibration
 # (.render), SciPy (.detect) and Matplotlib (.report).
 
 log = logging.getLogger("occbench")
+
+MIRROR_TRUTH = tuple(OPTIONAL_TABLES["truth/mirror_images.csv"])   # its columns, in order
 
 
 def image_name(frame_id: int, output: str) -> str:
@@ -90,6 +92,9 @@ def truth_tables(scene: Scene, frames: Sequence[FramePlan]) -> dict[str, pd.Data
     cam, leds = scene_camera(scene), led_map(scene)
     f_rows, gt_rows, lp_rows, imu_rows = [], [], [], []
     vis_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    glossy = mirrors.mirrors(scene)
+    mir_rows: list[dict] = []
+    mir_cache: dict[int, list[dict]] = {}
     for fr in frames:
         p = fr.pose
         if p.pose_id not in vis_cache:
@@ -106,9 +111,18 @@ def truth_tables(scene: Scene, frames: Sequence[FramePlan]) -> dict[str, pd.Data
         for i in fr.active:
             lp_rows.append({"frame_id": fr.frame_id, "led_id": int(leds.ids[i]), "u_px": uv[i, 0],
                             "v_px": uv[i, 1], "visible": int(vis[i])})
+        if glossy:
+            if p.pose_id not in mir_cache:
+                mir_cache[p.pose_id] = mirrors.images_in_view(scene, cam, p, leds, glossy)
+            mir_rows += [{"frame_id": fr.frame_id, "led_id": int(leds.ids[r["led"]]),
+                          **{k: r[k] for k in MIRROR_TRUTH[2:]}}
+                         for r in mir_cache[p.pose_id] if active[r["led"]]]
         imu_rows.append(imu_row(scene, fr))
-    return {"frames.csv": pd.DataFrame(f_rows), "imu.csv": pd.DataFrame(imu_rows),
-            "truth/ground_truth.csv": pd.DataFrame(gt_rows), "truth/led_pixels.csv": pd.DataFrame(lp_rows)}
+    out = {"frames.csv": pd.DataFrame(f_rows), "imu.csv": pd.DataFrame(imu_rows),
+           "truth/ground_truth.csv": pd.DataFrame(gt_rows), "truth/led_pixels.csv": pd.DataFrame(lp_rows)}
+    if glossy:          # a room with no glossy plane has none (and its dataset the files it had)
+        out["truth/mirror_images.csv"] = pd.DataFrame(mir_rows, columns=list(MIRROR_TRUTH))
+    return out
 
 
 def frame_row(fr: FramePlan) -> dict:
@@ -601,6 +615,10 @@ def score(ds: Dataset, est: pd.DataFrame, dets: pd.DataFrame | None = None, *,
         per_frame = per_frame.merge(frame_bound(ds, dets), on="frame_id", how="left")
         if "truncated" in dets:
             per_frame = per_frame.merge(scoring.cut_leds(dets, ds.frames.frame_id), on="frame_id", how="left")
+    images = ds.mirror_images()
+    if images is not None:
+        per_frame = per_frame.merge(scoring.mirror_images(images, ds.frames.frame_id), on="frame_id",
+                                    how="left")
     scored = scoring.score_frames(per_frame, fail_threshold_m)
     table = scoring.metrics(scored)
     if dets is not None:

@@ -77,6 +77,11 @@ METRIC_COLUMNS = ("n_frames", "n_ok", "n_no_estimate", "fail_rate", "fail_thresh
 #: :func:`cut_leds`): the frames holding one, and the success-only RMSE and the failure rate over
 #: the frames holding none
 CUT_COLUMNS = ("n_cut_frames", "rmse_3d_uncut_m", "fail_rate_uncut")
+#: likewise where they say how many mirror images of the LEDs each showed (``mirror_images``,
+#: :func:`mirror_images`, from the ground truth's mirror geometry: :mod:`benchmark.mirrors`)
+MIRROR_COLUMNS = ("n_mirror_frames", "rmse_3d_unmirrored_m", "fail_rate_unmirrored")
+#: the per-frame count each of those reads, and its columns
+FRAME_SUBSETS = {"cut_leds": CUT_COLUMNS, "mirror_images": MIRROR_COLUMNS}
 
 
 # ------------------------------------------------------------------------------------- scoring
@@ -151,13 +156,14 @@ def _group_metrics(g: pd.DataFrame) -> dict[str, Any]:
         "p90_m": float(np.percentile(pe, 90)) if pe.size else float("nan"),
         "max_m": float(pe.max()) if pe.size else float("nan"),
     }
-    if "cut_leds" in g:
-        cut = g["cut_leds"].to_numpy(dtype=float) > 0
-        whole = g[~cut]
-        ok = ~whole["failed"].to_numpy(dtype=bool)
-        row["n_cut_frames"] = int(cut.sum())
-        row["rmse_3d_uncut_m"] = _rms(whole["pe_m"].to_numpy(dtype=float)[ok])
-        row["fail_rate_uncut"] = float(whole["failed"].mean()) if len(whole) else float("nan")
+    for flag, (n_col, rmse_col, fail_col) in FRAME_SUBSETS.items():
+        if flag in g:
+            has = g[flag].to_numpy(dtype=float) > 0
+            rest = g[~has]
+            ok = ~rest["failed"].to_numpy(dtype=bool)
+            row[n_col] = int(has.sum())
+            row[rmse_col] = _rms(rest["pe_m"].to_numpy(dtype=float)[ok])
+            row[fail_col] = float(rest["failed"].mean()) if len(rest) else float("nan")
     t = g["time_ms"].to_numpy(dtype=float) if "time_ms" in g else np.zeros(0)
     t = t[np.isfinite(t)]
     row["median_time_ms"] = float(np.median(t)) if t.size else float("nan")
@@ -192,7 +198,8 @@ def metrics(scored: pd.DataFrame, by: Sequence[str] | str = ("solver", "led_coun
     frame of the group with a bound — solver-independent when ``by`` is a frame property;
     ``crlb_rmse_{x,y,z}_m`` per axis where the per-frame ``crlb_{x,y,z}_m`` columns exist; and
     :data:`CUT_COLUMNS` where the frames have ``cut_leds``: results without the frames that hold a
-    cut LED beside those over all of them).  Works
+    cut LED beside those over all of them; :data:`MIRROR_COLUMNS` likewise where they have
+    ``mirror_images``).  Works
     with ``by=('solver', 'captured_leds')`` or with a ``scene`` column just the same.
     """
     by = [by] if isinstance(by, str) else list(by)
@@ -202,11 +209,11 @@ def metrics(scored: pd.DataFrame, by: Sequence[str] | str = ("solver", "led_coun
         for key, g in scored.groupby(by, sort=True, dropna=False):
             key = key if isinstance(key, tuple) else (key,)
             rows.append({**dict(zip(by, key)), **_group_metrics(g)})
-    cut = CUT_COLUMNS if "cut_leds" in scored else ()
-    out = pd.DataFrame(rows, columns=[*by, *METRIC_COLUMNS, *cut])
+    subsets = [cols for flag, cols in FRAME_SUBSETS.items() if flag in scored]
+    out = pd.DataFrame(rows, columns=[*by, *METRIC_COLUMNS, *(c for cols in subsets for c in cols)])
     out["n_frames"] = out["n_frames"].astype(int)
-    if cut:
-        out["n_cut_frames"] = out["n_cut_frames"].astype(int)
+    for cols in subsets:
+        out[cols[0]] = out[cols[0]].astype(int)
     out["n_ok"] = out["n_ok"].astype(int)
     out["n_no_estimate"] = out["n_no_estimate"].astype(int)
     return out.reset_index(drop=True)
@@ -226,3 +233,11 @@ def cut_leds(detections: pd.DataFrame, frame_ids) -> pd.DataFrame:
     n = d[d["truncated"].astype(bool)].groupby("frame_id").size() if len(d) else pd.Series(dtype=int)
     fids = pd.Series(list(frame_ids), name="frame_id")
     return pd.DataFrame({"frame_id": fids, "cut_leds": fids.map(n).fillna(0).astype(int)})
+
+
+def mirror_images(images: pd.DataFrame, frame_ids) -> pd.DataFrame:
+    """``frame_id, mirror_images``: how many mirror images of the LEDs switched on each frame of
+    ``frame_ids`` shows (rows of ``truth/mirror_images.csv``; 0 where it has none)."""
+    n = images.groupby("frame_id").size() if len(images) else pd.Series(dtype=int)
+    fids = pd.Series(list(frame_ids), name="frame_id")
+    return pd.DataFrame({"frame_id": fids, "mirror_images": fids.map(n).fillna(0).astype(int)})

@@ -15,7 +15,7 @@ import pytest
 
 from benchmark.camera import Camera
 from benchmark.geometry import Pose, led_map
-from benchmark.scene import SceneError, load_scene, led_radiance, scene_from_dict
+from benchmark.scene import SceneError, led_radiance, scene_from_dict
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 pytest.importorskip("mitsuba")
@@ -25,11 +25,7 @@ import benchmark.render as R  # noqa: E402
 from benchmark.render import builder, windows  # noqa: E402
 from test_render import centroid  # noqa: E402
 
-ROUGH_MIRROR = 0.0            # a perfectly smooth coat (Mitsuba's plastic): a mirror-like gloss
-
-
-def ci_dict() -> dict:
-    return load_scene(os.path.join(ROOT, "scenes", "ci-small.yaml")).to_dict()
+from mirror_scenes import BOARD_T, ci_dict, cv2_project, mirror_scene, mirrored  # noqa: E402
 
 
 # ------------------------------------------------------------------------------- the schema
@@ -71,32 +67,6 @@ def test_a_grey_glossy_room_still_packs_three_emitters_per_render():
 
 
 # ------------------------------------------------------------------------- a mirror-like wall
-def mirror_scene(radius_m: float, **sensor) -> tuple:
-    """ci-small with mirror-like walls (grey, a smooth coat), a narrow camera (fx = 600 px,
-    320 x 240, ci-small's distortion; paths of two bounces) on the floor at the room's centre looking up at 48 degrees
-    towards wall x0: the frame holds the nine LEDs' mirror images and none of the LEDs."""
-    d = ci_dict()
-    d["leds"]["shape"]["radius_m"] = radius_m
-    d["room"]["materials"]["walls"] = {"reflectance": 0.5, "roughness": ROUGH_MIRROR}
-    d["camera"].update(resolution_px=[320, 240], focal_length_mm=1.5, principal_point_px=None)
-    d["camera"]["sensor"].update(sensor)
-    d["render"]["max_depth"] = 2            # camera -> wall -> LED: the reflection, and cheap
-    scene = scene_from_dict(d)
-    cam = Camera.from_spec(scene.camera, 1.0)
-    z = np.array([-2.0, 0.0, 2.2])
-    z /= np.linalg.norm(z)
-    x = np.array([0.0, 1.0, 0.0])
-    pose = Pose(0, np.array([1.0, 1.0, 0.0]), np.column_stack([x, np.cross(z, x), z]))
-    return scene, cam, pose
-
-
-def mirrored(scene) -> np.ndarray:
-    """The LED centres reflected across the plane of wall x0 (x = 0)."""
-    P = led_map(scene).positions.copy()
-    P[:, 0] *= -1
-    return P
-
-
 def fresnel(cos_i: np.ndarray, n: float = 1.49) -> np.ndarray:
     """Unpolarised Fresnel reflectance of a dielectric of index n from air."""
     cos_t = np.sqrt(1 - (1 - cos_i ** 2) / n ** 2)
@@ -132,13 +102,11 @@ def mirror():
 
 
 def test_mirror_images_lie_where_the_mirror_geometry_puts_them(mirror):
-    import cv2
     scene, cam, pose, layers = mirror
     r = scene.leds.shape.radius_m
     L = led_radiance(scene.leds.luminous_flux_lm, r)
     P = mirrored(scene)
-    rvec = cv2.Rodrigues(pose.R_wc.T)[0]
-    uv = cv2.projectPoints(P, rvec, -pose.R_wc.T @ pose.C, cam.K, cam.dist)[0][:, 0]
+    uv = cv2_project(cam, pose, P)
     assert windows.disk_window(cam, pose, led_map(scene).positions[4], r) is None  # no LED in view
     err_proj, err_exact, level = [], [], []
     for i in range(9):
@@ -166,6 +134,27 @@ def test_mirror_images_lie_where_the_mirror_geometry_puts_them(mirror):
     assert np.median(err_exact) < 0.08 and max(err_exact) < 0.15, err_exact
     # its radiance: the LED's times the coat's Fresnel reflectance (measured 0.989-1.009 of it)
     assert 0.97 < min(level) and max(level) < 1.03, level
+
+
+def test_a_whiteboards_mirror_images_lie_where_the_ground_truth_puts_them():
+    """A mirror-like whiteboard on wall x0 (the renderer's slab, its face 2 cm into the room):
+    each LED's image in its own layer has its centroid where truth/mirror_images.csv puts it."""
+    from benchmark.mirrors import images_in_view
+    scene, cam, pose = mirror_scene(0.04, "board")
+    layers = R.render_pose(scene, cam, pose, spp=32)
+    r, L = scene.leds.shape.radius_m, led_radiance(scene.leds.luminous_flux_lm, scene.leds.shape.radius_m)
+    P = mirrored(scene, BOARD_T)
+    err = []
+    for row in images_in_view(scene, cam, pose, led_map(scene)):
+        i = row["led"]
+        x0, y0, x1, y1 = windows.disk_window(cam, pose, P[i], r)
+        box = (x0 - 3, y0 - 3, x1 + 3, y1 + 3)
+        win = layers.leds[i][box[1]:box[3] + 1, box[0]:box[2] + 1]
+        bg = np.median(np.concatenate([win[0], win[-1], win[:, 0], win[:, -1]]))   # the board's own light
+        err.append(np.hypot(*(centroid(layers.leds[i] - bg, box, 0.01 * L) - [row["u_px"], row["v_px"]])))
+    # measured: 0.07-0.29 px (the walls' images: 0.08-0.20 at spp 64; the disk's perspective and
+    # Fresnel bias, and Monte Carlo noise); a face drawn on the wall, 2 cm off, would put them 5-8 px off
+    assert len(err) == 9 and max(err) < 0.5, err
 
 
 def test_mirror_images_blink_at_their_leds_frequencies():

@@ -11,8 +11,8 @@ from ..dataset import atomic_write
 from .format import MISSING, fmt_mm, fmt_pct, is_num, md_table
 from .literature import LITERATURE_NOTE, REPORTED_LITERATURE
 from .plots import Plot
-from .table import (COLUMNS, LEADERBOARD_KEYS, RANKING_NOTE, SUMMARY_METRICS, Column, SceneResults,
-                    columns, leaderboard_rows, meta_extras, meta_hash, meta_version)
+from .table import (COLUMNS, LEADERBOARD_KEYS, RANKING_NOTE, SUBSET_KEYS, SUMMARY_METRICS, Column,
+                    SceneResults, columns, leaderboard_rows, meta_extras, meta_hash, meta_version)
 
 _SUMMARY_NOTE = (
     "RMSE_x/y/z = sqrt(mean((x̂ − x)²)) per axis (the study's eq. 2), RMSE_3D = sqrt(mean(PE²)) "
@@ -84,6 +84,17 @@ def _by_led_count_md(m: pd.DataFrame, order: Sequence[str], counts: Sequence[int
     return md_table(["solver", *map(str, counts)], tab)
 
 
+def _subsets_md(m: pd.DataFrame, rows: list[dict]) -> list[str]:
+    """The scene's frames with a cut LED or a mirror image of one and each solver's results
+    without them (:data:`~benchmark.report.table.SUBSET_KEYS`), where its metrics have them."""
+    keys = [k for k in SUBSET_KEYS if k in m.columns]
+    if not any(k.startswith("n_") for k in keys):
+        return []
+    return ["Frames that hold an LED cut by the frame's edge or a mirror image of one (the "
+            "ground truth's mirror geometry), and the results without them:\n",
+            table_md(columns(keys), rows, units=False)]
+
+
 def threshold_text(m: pd.DataFrame) -> str:
     """The failure threshold the metrics were scored with, in words ('' where not recorded)."""
     if "fail_threshold_m" not in m or not len(m):
@@ -100,6 +111,7 @@ def _scene_md(scene: str, m: pd.DataFrame, meta, rows: list[dict]) -> list[str]:
     if not rows:
         return md + ["No results.\n"]
     md.append(table_md(columns(LEADERBOARD_KEYS), rows, units=False))
+    md += _subsets_md(m, rows)
     counts = sorted(int(c) for c in m["led_count"].unique())
     if len(counts) > 1:
         md.append("RMSE_3D (mm) [failure rate] against the number of LEDs switched on:\n")

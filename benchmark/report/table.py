@@ -82,6 +82,9 @@ COLUMNS: dict[str, Column] = {c.key: c for c in (
     Column("n_cut_frames", "frames with a cut LED", "int"),
     Column("rmse_3d_uncut_m", "RMSE_3D without them", "mm"),
     Column("fail_rate_uncut", "failed without them", "pct"),
+    Column("n_mirror_frames", "frames with a mirror image", "int"),
+    Column("rmse_3d_unmirrored_m", "RMSE_3D without them", "mm"),
+    Column("fail_rate_unmirrored", "failed without them", "pct"),
 )}
 
 LEADERBOARD_KEYS = ("rank", "solver", "led_count", "rmse_3d_m", "rmse_x_m", "rmse_y_m", "rmse_z_m",
@@ -91,11 +94,17 @@ LEADERBOARD_KEYS = ("rank", "solver", "led_count", "rmse_3d_m", "rmse_x_m", "rms
 PAGE_KEYS = ("scene", *LEADERBOARD_KEYS)
 SUMMARY_METRICS = ("n_frames", "fail_rate", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m",
                    "p90_m", "max_m", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency",
-                   "bias_rmse_3d_m", "n_cut_frames", "rmse_3d_uncut_m", "median_time_ms")
+                   "bias_rmse_3d_m", "n_cut_frames", "rmse_3d_uncut_m", "n_mirror_frames",
+                   "rmse_3d_unmirrored_m", "median_time_ms")
+#: a scene's frames that hold a cut LED or a mirror image of one, and the results without them
+#: (:data:`benchmark.scoring.FRAME_SUBSETS`), where its metrics have them: the leaderboard's
+#: second table of the scene, beside the solver's RMSE_3D and failure rate over every frame
+SUBSET_KEYS = ("solver", "rmse_3d_m", "fail_rate", "n_cut_frames", "rmse_3d_uncut_m", "fail_rate_uncut",
+               "n_mirror_frames", "rmse_3d_unmirrored_m", "fail_rate_unmirrored")
 
 _ROW_IDENTITY = ("scene", "rank", "solver", "led_count", "package_version", "dataset_hash")
 ROW_METRICS = tuple(dict.fromkeys(
-    [*SUMMARY_METRICS, *(k for k in LEADERBOARD_KEYS if k not in _ROW_IDENTITY)]))
+    [*SUMMARY_METRICS, *(k for k in (*LEADERBOARD_KEYS, *SUBSET_KEYS) if k not in _ROW_IDENTITY)]))
 
 
 def columns(keys: Sequence[str]) -> list[Column]:

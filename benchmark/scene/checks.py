@@ -98,9 +98,14 @@ def check_furniture(scene: Scene) -> None:
     W, D, _ = scene.room.size_m
     top = scene.leds.height_m
     for i, f in enumerate(scene.room.furniture):
-        xy = footprint(f)
-        if xy[:, 0].min() < 0 or xy[:, 1].min() < 0 or xy[:, 0].max() > W or xy[:, 1].max() > D:
+        xy = footprint(f, scene.room.size_m)
+        eps = 1e-9                                  # a board's back lies on its wall
+        if (xy[:, 0].min() < -eps or xy[:, 1].min() < -eps or xy[:, 0].max() > W + eps
+                or xy[:, 1].max() > D + eps):
             raise ValueError(f"room.furniture.{i}: the {f.type} is not inside the room")
+        if f.type == "board" and f.center_m[1] - f.size_m[1] / 2 < 0:
+            raise ValueError(f"room.furniture.{i}.center_m: the board ({f.size_m[1]:g} m tall at "
+                             f"{f.center_m[1]:g} m) reaches below the floor")
         if f.height_m >= top - MIN_CLEARANCE_M:
             raise ValueError(f"room.furniture.{i}: the {f.type} ({f.height_m:g} m) reaches the LEDs "
                              f"({top:g} m)")

@@ -213,7 +213,28 @@ class Person(Gloss):
     reflectance: Unit | Rgb = 0.35
 
 
-Furniture = Annotated[Union[Table, Shelf, Person], Field(discriminator="type")]
+class Board(Gloss):
+    """A board flat on a wall (a whiteboard, a glass-fronted notice board): a slab ``size_m``
+    (width along the wall, height) and ``thickness_m`` deep, its back on ``wall`` (``x0``: the
+    wall at x = 0, ``x1`` at x = W, ``y0``/``y1`` likewise), ``center_m`` = (along the wall,
+    height of its centre above the floor), as a window's.  Glossy (a ``roughness``), its face is
+    a mirror-like plane in view of a phone that looks up (:mod:`benchmark.mirrors`)."""
+
+    type: Literal["board"]
+    wall: Literal["x0", "x1", "y0", "y1"]
+    center_m: tuple[Float, Float]
+    size_m: tuple[PosFloat, PosFloat] = (1.8, 1.2)
+    thickness_m: Annotated[float, Field(ge=0.005, le=0.2, allow_inf_nan=False)] = 0.02
+    reflectance: Unit | Rgb = 0.8
+
+    @property
+    def height_m(self) -> float:
+        """Its top edge's height (what :func:`~benchmark.scene.checks.check_furniture` keeps
+        below the LEDs)."""
+        return self.center_m[1] + self.size_m[1] / 2
+
+
+Furniture = Annotated[Union[Table, Shelf, Person, Board], Field(discriminator="type")]
 
 
 MAX_AMBIENT = 8
