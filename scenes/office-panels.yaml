@@ -42,6 +42,14 @@ room:
        reflectance: [0.55, 0.55, 0.58], roughness: 0.05}                 # a polished table top
     - {type: shelf, center_m: [0.2, 1.8], size_m: [1.2, 0.35], yaw_deg: 90, height_m: 1.8,
        reflectance: [0.35, 0.25, 0.2]}                                   # against wall x0
+    # A whiteboard (240 x 120 cm, its top at 2.1 m, on wall y0 across from the window): the
+    # glossy surface a phone that looks up does see, and in it mirror images of the panels that
+    # blink at their panels' frequencies.  Melamine or enamel: a near-mirror coat (roughness 0.02).
+    # Frames with a panel's mirror image in it (benchmark.mirrors; truth/mirror_images.csv;
+    # n_mirror_frames): 2 of these 20 poses (10 %), 16 % of 200, none of them whole; the table
+    # and the floor show none.
+    - {type: board, wall: y0, center_m: [2.4, 1.5], size_m: [2.4, 1.2],
+       reflectance: 0.8, roughness: 0.02}
   ambient:
     # an overcast sky through the glazing: about 3000 cd/m2 (10 W/m2/sr at 300 lm/W)
     - {type: window, wall: y1, center_m: [2.4, 1.6], size_m: [2.0, 1.2], radiance_w_m2_sr: 10.0}

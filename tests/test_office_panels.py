@@ -12,7 +12,7 @@ from benchmark import geometry as G
 from benchmark import leaderboard as lb
 from benchmark.camera import Camera
 from benchmark.pipeline import plan
-from benchmark.scene import load_scene
+from benchmark.scene import load_scene, scene_from_dict
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "scenes", "office-panels.yaml")
@@ -64,3 +64,22 @@ def test_the_panels_in_view_are_as_the_header_says():
     cam, leds = Camera.from_spec(s.camera, 1.0), G.led_map(s)
     n = np.array([G.visible(cam, p, leds).sum() for p in G.poses(s)])
     assert n.sum() == 57 and np.mean(n >= 3) == 0.6
+
+
+def test_the_whiteboards_mirror_images_are_as_the_header_says():
+    """Frames with a panel's mirror image in view (benchmark.mirrors, the ground truth's mirror
+    geometry): 2 of the preset's 20 poses, 32 of 200 (16 %), all in the whiteboard, none whole
+    (the board's edge or the frame's cuts each); the glossy table and floor show none."""
+    from benchmark.mirrors import images_in_view
+    s = load_scene(SCENE)
+    board = next(i for i, f in enumerate(s.room.furniture) if f.type == "board")
+    assert s.room.furniture[board].glossy
+    d = s.to_dict()
+    d["poses"]["count"] = 200
+    s200 = scene_from_dict(d)
+    cam, leds = Camera.from_spec(s.camera, s.render.scale), G.led_map(s)
+    rows = [images_in_view(s200, cam, p, leds) for p in G.poses(s200)]
+    assert {r["surface"] for rr in rows for r in rr} == {f"furniture.{board}"}
+    assert not any(r["whole"] for rr in rows for r in rr)
+    with_image = np.array([len(rr) > 0 for rr in rows])
+    assert with_image[:POSES].sum() == 2 and with_image.sum() == 32
