@@ -8,6 +8,8 @@
 # table or the floor (they are below its horizon at any tilt here): their gloss reaches the
 # frames only as light bounced onto the ceiling and walls (where the panels' own fine stripes
 # show too).
+# A whiteboard on a wall is what it does see in the gloss: the panels' mirror images in it
+# (room.furniture below; n_mirror_frames, rmse_3d_unmirrored_m).
 #
 # Every number is chosen unless it says otherwise; why:
 # - the room: a 4.8 x 3.6 m two-desk office under a suspended ceiling 3.0 m high (offices have

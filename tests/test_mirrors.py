@@ -150,3 +150,20 @@ def test_metrics_without_the_mirror_frames_by_hand():
     assert abs(m.fail_rate - 1 / 5) < 1e-12
     cols = list(scoring.metrics(scoring.score_frames(per.drop(columns="cut_leds"))).columns)
     assert cols[-3:] == list(scoring.MIRROR_COLUMNS) and "n_cut_frames" not in cols
+
+
+def test_the_leaderboard_shows_the_mirror_frames_where_the_metrics_have_them():
+    """The metrics above in a scene's leaderboard (RMSE_3D over frames 0-3: sqrt(18e-4 / 4) m): its
+    second table holds the frames with a mirror image and the results without them (mm, %); a
+    scene without those columns has none."""
+    from benchmark.report.markdown import leaderboard_md
+    pe = np.array([0.01, 0.03, 0.02, 0.02, 0.40])
+    per = pd.DataFrame({"frame_id": range(5), "solver": "s", "led_count": 9, "ok": True, "x_m": pe,
+                        "y_m": 0.0, "z_m": 0.0, "true_x_m": 0.0, "true_y_m": 0.0, "true_z_m": 0.0,
+                        "mirror_images": [0, 2, 0, 1, 0]})
+    m = scoring.metrics(scoring.score_frames(per))
+    md = leaderboard_md([("glossy", m, {}), ("matt", m.drop(columns=list(scoring.MIRROR_COLUMNS)), {})])
+    glossy, matt = md[md.index("## glossy"):md.index("## matt")], md[md.index("## matt"):]
+    head = "| solver | RMSE_3D | failed | frames with a mirror image | RMSE_3D without them | failed without them |"
+    assert head in glossy and "| s | 21.2 | 20.0 % | 2 | 15.8 | 33.3 % |" in glossy, glossy
+    assert "frames with a mirror image" not in matt
