@@ -60,7 +60,10 @@ def segment(img: np.ndarray, threshold: float, aspect: float = 1.0,
     if len(stats) > params.max_components:
         keep = np.argsort(-stats[:, 4])[:params.max_components]
         stats, comp = stats[keep], comp[keep]
-    groups = _merge_pieces(stats, aspect, max_gap_lines, img, threshold)
+    if params.shape_model == "any":
+        groups = _merge_near(labels, stats, comp, max_gap_lines)
+    else:
+        groups = _merge_pieces(stats, aspect, max_gap_lines, img, threshold)
     blobs = []
     for g in groups:
         st = stats[g]
@@ -164,6 +167,44 @@ def _merge_pieces(stats: np.ndarray, aspect: float, max_gap_lines: float | None,
         rowmin[st] = G[st, rowarg[st]]
         rowmin[c] = np.inf
     return [g for g in groups if g]
+
+
+def _merge_near(labels: np.ndarray, stats: np.ndarray, comp: np.ndarray,
+                max_gap_lines: float | None) -> list[list[int]]:
+    """Stripe merging for fixtures that are not disks (``shape_model == 'any'``): a panel's yawed
+    outline, whose pieces' boxes reach into the next panel's, and a linear fixture, cut along its
+    length into many bands (askew, into bands that share no line along the stripes), have no
+    disk-sized union.  Pieces merge, transitively, where a pixel of one lies within
+    ``max_gap_lines`` + 1 (the longest dark stripe) and 1.2 times its larger side + 2 px of a
+    pixel of the other (Chebyshev distance, as the bands of a fixture askew face each other
+    across a corner): the pieces of one fixture are never farther apart than a dark stripe,
+    separate fixtures are (a 1.2 m grid of panels leaves ~0.6 m between them)."""
+    n = len(stats)
+    parent = np.arange(n)
+
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    index = np.full(int(labels.max()) + 1, -1)
+    index[comp] = np.arange(n)
+    lim = np.inf if max_gap_lines is None else max_gap_lines + 1
+    H, W = labels.shape
+    for k in range(n):
+        x, y, w, h = (int(q) for q in stats[k, :4])
+        r = int(min(lim, 1.2 * max(w, h) + 2))
+        x0, y0, x1, y1 = max(x - r, 0), max(y - r, 0), min(x + w + r, W), min(y + h + r, H)
+        sub = labels[y0:y1, x0:x1]
+        near = cv2.dilate((sub == comp[k]).view(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        for j in index[np.unique(sub[near > 0])]:
+            if j >= 0:
+                parent[root(j)] = root(k)
+    groups: dict[int, list[int]] = {}
+    for k in range(n):
+        groups.setdefault(root(k), []).append(k)
+    return list(groups.values())
 
 
 def _gaps(box: np.ndarray, area: np.ndarray, ia: np.ndarray, ib: np.ndarray, aspect: float,

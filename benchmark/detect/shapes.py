@@ -8,8 +8,9 @@ output over that line's exposure), so a pixel's value over its line's gain is th
 the fixture covers.  Per line: the gain is the mean of the line's pixels at or above
 ``disk_level`` of its brightest (its plateau; the outermost lines, which the fixture only
 partly covers, take their inner neighbour's where that is higher), the line's coverage ``W`` is its
-sum over its gain, and its centre along the line is its intensity-weighted mean, which no gain
-changes.  Lines in a dark stripe (gain below :data:`DARK` of the brightest line's) say nothing; their
+sum over its gain, and its centre along the line is its chord's middle (:func:`_chord_centre`:
+no gain moves it, nor the lens' falloff along the line, which moves an intensity-weighted
+mean).  Lines in a dark stripe (gain below :data:`DARK` of the brightest line's) say nothing; their
 coverage and centre are interpolated from the lit lines either side.  The blob's centre is then the
 coverage-weighted mean of the lines' positions and centres: the centroid of the fixture's image
 (a ring's hole is in no line's coverage, and its centre is the hole's).  Its limits: where the
@@ -17,6 +18,12 @@ fixture's first or last lines fall in a dark stripe, its extent across the strip
 and the centre moves by up to half a stripe's width (it averages out over the stripes' phase);
 the partly covered pixels of the lines' ends count as their coverage, so blooming along a line
 would bias it (not along the readout, which spills into other lines).
+
+The line profile that is decoded is each line's level (its sum over its coverage, so that a dark
+line's noise does not lift it), without the outermost two lines (their plateau is low from
+partial cover or from a dim stripe: no telling which); the blob is striped when those levels
+vary by more than ``stripe_min_variation`` (or it was merged from pieces): the disk fit's verdict
+is no guide, as an ellipse often fails to fit a panel at all.
 """
 from __future__ import annotations
 
@@ -33,8 +40,8 @@ DARK = 0.25        # a line below this fraction of the brightest line's gain is 
 
 def line_centroid(I: np.ndarray, dil: np.ndarray, axis: int, level: float) -> tuple[float, float,
                                                                                      np.ndarray, np.ndarray]:
-    """(u, v, gains, coverage) of a blob (crop pixels; gains and coverage per line, 0 where
-    unknown) from its background-subtracted crop ``I`` over ``dil`` (see the module)."""
+    """(u, v, gains, coverage) of a blob (crop pixels; each line's lit level and coverage, 0
+    where unknown) from its background-subtracted crop ``I`` over ``dil`` (see the module)."""
     A = np.where(dil, np.maximum(I, 0.0), 0.0)
     if axis == 1:
         A = A.T
@@ -52,9 +59,8 @@ def line_centroid(I: np.ndarray, dil: np.ndarray, axis: int, level: float) -> tu
         g[first] = max(g[first], g[first + 1] if lit[first + 1] else 0.0)
         g[last] = max(g[last], g[last - 1] if lit[last - 1] else 0.0)
     s = A[lines].sum(axis=1)
-    cols = np.arange(A.shape[1], dtype=float)
     W_lit = s / g[lines]
-    c_lit = (A[lines] * cols).sum(axis=1) / s
+    c_lit = np.array([_chord_centre(A[r], level) for r in lines])
     idx = np.arange(first, last + 1)
     W = np.interp(idx, lines, W_lit)
     c = np.interp(idx, lines, c_lit)
@@ -62,13 +68,34 @@ def line_centroid(I: np.ndarray, dil: np.ndarray, axis: int, level: float) -> tu
     along = float((W * c).sum() / W.sum())
     cover = np.zeros(len(g))
     cover[idx] = W
-    gains = np.where(lit, g, 0.0)
+    # each line's level: its sum over its coverage (a lit line's plateau; a dark line's unbiased
+    # by the noise, which a plateau of its brightest pixels is not); the outermost lines' is
+    # unknown (their low plateau may be partial cover or a dim stripe: the centroid takes the
+    # former, the profile neither)
+    gains = np.zeros(len(g))
+    raw = np.where(dil, I, 0.0).T if axis == 1 else np.where(dil, I, 0.0)
+    gains[idx] = raw[idx].sum(axis=1) / np.maximum(W, 1e-12)
+    gains[[first, last]] = 0.0
     return (along, across, gains, cover) if axis == 0 else (across, along, gains, cover)
 
 
+def _chord_centre(row: np.ndarray, level: float) -> float:
+    """The middle of a line's chord: from its first to its last pixel at ``level`` of its
+    brightest or more, each end widened by the partly covered pixels beyond it (their sum over
+    the level of the chord's nearest three pixels).  Unlike the line's intensity-weighted mean
+    it does not move with a gradient along the line (the lens' cos^4 falloff, 4 to 1 from the
+    centre to the corner of a 97-degree camera, makes one of ~1.4 across a panel)."""
+    on = np.nonzero(row >= level * row.max())[0]
+    i0, i1 = int(on[0]), int(on[-1])
+    a = i0 - 0.5 - row[:i0].sum() / row[i0:min(i0 + 3, i1 + 1)].mean()
+    b = i1 + 0.5 + row[i1 + 1:].sum() / row[max(i1 - 2, i0):i1 + 1].mean()
+    return 0.5 * (a + b)
+
+
 def recentre(fr, crops, found: list[Measured], params: DetectParams) -> list[Measured]:
-    """``found`` with each blob's centre from :func:`line_centroid` (and a striped blob's line
-    profile from its gains, weighted by its lines' coverage) instead of the disk fit's: for
+    """``found`` with each blob's centre from :func:`line_centroid` and its line profile from its
+    gains, weighted by its lines' coverage (striped: the gains vary by more than
+    ``stripe_min_variation``, or the blob was merged from pieces), instead of the disk fit's: for
     fixtures that are not disks (``params.shape_model == 'any'``)."""
     out = []
     for c, m in zip(crops, found):
@@ -77,6 +104,22 @@ def recentre(fr, crops, found: list[Measured], params: DetectParams) -> list[Mea
         if not np.isfinite(u):
             out.append(m)
             continue
-        prof = (gains, line_weights(cover)) if m.striped else (m.profile, m.weights)
-        out.append(replace(m, u=u + c.x0, v=v + c.y0, profile=prof[0], weights=prof[1]))
+        # striped or not by the fixture's own lines: the disk fit's verdict (none where an
+        # ellipse does not fit a panel) says nothing of a rectangle's stripes
+        wts = line_weights(cover)
+        ends = np.nonzero(cover)[0][[0, -1]]
+        wts[ends] = 0.0             # (their level is unknown: line_centroid)
+        striped = _varies(gains, wts, params.stripe_min_variation) or c.pieces > 1
+        out.append(replace(m, u=u + c.x0, v=v + c.y0, striped=striped,
+                           profile=gains if striped else None, weights=wts))
     return out
+
+
+def _varies(gains: np.ndarray, wts: np.ndarray, rel: float) -> bool:
+    """Whether the line gains' weighted spread exceeds ``rel`` of their mean (a striped blob)."""
+    sel = wts > 0
+    if sel.sum() < 2:
+        return False
+    g, w = gains[sel], wts[sel]
+    mean = float(np.sum(w * g) / np.sum(w))
+    return mean > 0 and float(np.sqrt(np.sum(w * (g - mean) ** 2) / np.sum(w))) > rel * mean
