@@ -132,6 +132,9 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
         levels_out.update(background=fr.bg, sigma=fr.sigma_px, peak=fr.peak)
     if fr.empty:
         return Detections.empty()
+    if params.shape_model != "disk" and levels is None:
+        from .shapes import steady_noise
+        steady_noise(fr, params)
     crops = crop_blobs(fr, find_blobs(fr, aspect, max_stripe_gap(leds, row_time), params))
     if not crops:
         return Detections.empty()

@@ -31,6 +31,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .background import diff_sigma
 from .diskfit import line_weights
 from .measure import Measured, prepare_blob
 from .params import DetectParams
@@ -123,3 +124,18 @@ def _varies(gains: np.ndarray, wts: np.ndarray, rel: float) -> bool:
     g, w = gains[sel], wts[sel]
     mean = float(np.sum(w * g) / np.sum(w))
     return mean > 0 and float(np.sqrt(np.sum(w * (g - mean) ** 2) / np.sum(w))) > rel * mean
+
+
+def steady_noise(fr, params: DetectParams) -> None:
+    """A raw frame's noise σ (and its threshold) from differences of nearby pixels where that is
+    less than the MAD's: a room lit unevenly (a window's wall beside a dark ceiling) widens the
+    MAD of the whole frame, and with it the threshold, until a panel in the dim corner of a wide
+    lens (its cos^4 falloff) is partly below it and its centre moves."""
+    if fr.photo or fr.img is None:
+        return
+    sigma = diff_sigma(fr.img)
+    if 0 < sigma < fr.sigma_px:
+        fr.sigma_px = sigma
+        fr.thr = fr.bg + max(params.k_sigma * sigma, params.rel_threshold * (fr.peak - fr.bg))
+        fr.peak_min = fr.bg + params.peak_factor * (fr.thr - fr.bg)
+        fr.seg = fr.img
