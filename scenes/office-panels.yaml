@@ -57,9 +57,9 @@ leds:
   luminous_flux_lm: 3600                    # a typical 60 x 60 cm office panel (3000 to 4000 lm)
   # The frequencies fit the camera as rendered (an eighth of its lines: 80 us a line, so 6.25 kHz
   # is the line-sampling Nyquist limit), as an OCC system picks them for its camera: a stripe
-  # period of 4 lines or more (1/(3.2 kHz x 80 us) = 3.9 lines: the fundamental well inside
+  # period of about 4 lines or more (1/(3.2 kHz x 80 us) = 3.9 lines: the fundamental well inside
   # Nyquist, and the square wave's 3rd harmonic aliased to 12.5 - 9.6 = 2.9 kHz, a fifth of the
-  # fundamental) and at most 12.5 lines (1 kHz), so a whole panel (45 to 75 lines) spans 4 to 19
+  # fundamental) and at most 12.5 lines (1 kHz), so a whole panel (45 to 75 lines) spans 3.6 to 19
   # periods and a cut one of 25 lines still 2; 200 Hz apart, more than 1/(6 ms) = 170 Hz, the
   # frequency resolution of a 75-line panel.  (2 to 6.4 kHz, the first choice, put 6.4 kHz above
   # Nyquist, aliased next to 6.0 kHz, and periods of 2 to 4 lines on most panels.)

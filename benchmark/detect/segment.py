@@ -8,7 +8,9 @@ than the disk itself (and than the longest dark stripe the LED map's lowest freq
 are merged, greedily, closest first, as long as the union stays disk-sized, or, given the image,
 up to ``MERGE_LONG_RATIO`` times as long as wide where the two face each other with chords of one
 outline (an elongated bulb, seen obliquely) or one is a dim band of the other's glow
-(:func:`_faces_chords`).
+(:func:`_faces_chords`).  Fixtures that are not disks (``shape_model == 'any'``: panels, linear
+fixtures) have no disk-sized union: their pieces merge by pixel distance instead, within one dark
+stripe (:func:`_merge_near`).
 
 **Regions of interest** (a big mono raw frame): the lit and bright pixels are reduced to 8 × 8
 blocks (one compare and a 64-bit "any" per block), the block components that could interact in
