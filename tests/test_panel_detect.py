@@ -216,3 +216,55 @@ def test_a_linear_fixture_is_one_blob_at_any_yaw(period):
             else:
                 split_disk += len(d) > 1
     assert split_disk >= 6
+
+
+# ------------------------------------------------------------------- the preset, rendered
+def footprint(scene, cam, pose, i, n=60):
+    """LED i's outline in the image (4n points through the lens)."""
+    from benchmark.camera import world_to_camera
+    from benchmark.render import builder
+    e = builder.emitters(scene)[i]
+    hu, hv = scene.leds.shape.half_m
+    u, nrm = np.asarray(e.u, float), np.asarray(e.normal, float)
+    v = np.cross(nrm, u)
+    t = np.linspace(-1, 1, n, endpoint=False)
+    a = np.concatenate([t * hu, np.full(n, hu), -t * hu, np.full(n, -hu)])
+    b = np.concatenate([np.full(n, -hv), t * hv, np.full(n, hv), -t * hv])
+    return cam.project_cam(world_to_camera(np.asarray(e.center) + a[:, None] * u + b[:, None] * v,
+                                           pose.R_wc, pose.C))
+
+
+def in_polygon(P, x, y):
+    """Even-odd rule."""
+    px, py, qx, qy = P[:, 0], P[:, 1], np.roll(P[:, 0], -1), np.roll(P[:, 1], -1)
+    return bool((((py > y) != (qy > y)) & (x < (qx - px) * (y - py) / (qy - py + 1e-300) + px)).sum() % 2)
+
+
+@pytest.mark.slow
+def test_rendered_office_panels_ids(tmp_path):
+    """The preset's first three poses rendered (10 whole panels): each whole panel one blob with
+    its own id; every id given (cut panels' too) on a blob whose centre is inside that LED's
+    outline and nearest its projected centre; no blob in two outlines.  (Measured over all 20
+    poses: 55 of 55 whole panels, 125 ids, none wrong.)"""
+    pytest.importorskip("mitsuba")
+    from benchmark import geometry as G
+    from benchmark import pipeline as P
+    P.render_dataset(SCENE, tmp_path / "op", progress=False, max_poses=3)
+    ds = P.open_dataset(tmp_path / "op")
+    det = P.detect_frames(ds, mode="decoded", progress=False)
+    _, lp = ds.truth()
+    poses = {p.pose_id: p for p in G.poses(SCENE)}
+    whole = 0
+    for f in ds.frames.itertuples():
+        pose, d, t = poses[f.pose_id], det[det.frame_id == f.frame_id], lp[lp.frame_id == f.frame_id]
+        outl = {i: footprint(SCENE, CAM, pose, i) for i in range(len(FREQS))}
+        for r in d.itertuples():
+            home = [i for i, Pg in outl.items() if in_polygon(Pg, r.u_px, r.v_px)]
+            assert len(home) <= 1
+            if r.led_id >= 0:
+                near = t.led_id.to_numpy()[np.argmin(np.hypot(t.u_px - r.u_px, t.v_px - r.v_px))]
+                assert home == [r.led_id] and near == r.led_id, (f.frame_id, r)
+        for i in t.led_id[t.visible == 1]:
+            whole += 1
+            assert (d.led_id == i).sum() == 1, (f.frame_id, i)
+    assert whole == 10

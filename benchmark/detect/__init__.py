@@ -128,13 +128,13 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     fr = prepare(image_dn, black_level, saturation_dn, fast, params, aspect)
     if levels is not None and not fr.photo:          # a crop, detected as its whole frame is
         use_levels(fr, levels, params)
+    elif params.shape_model != "disk":               # (a crop's levels hold its frame's already)
+        from .shapes import steady_noise
+        steady_noise(fr, params)
     if levels_out is not None and not fr.photo:
         levels_out.update(background=fr.bg, sigma=fr.sigma_px, peak=fr.peak)
     if fr.empty:
         return Detections.empty()
-    if params.shape_model != "disk" and levels is None:
-        from .shapes import steady_noise
-        steady_noise(fr, params)
     crops = crop_blobs(fr, find_blobs(fr, aspect, max_stripe_gap(leds, row_time), params))
     if not crops:
         return Detections.empty()
