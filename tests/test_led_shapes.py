@@ -201,9 +201,9 @@ def _striped(cx, cy, shape, period, phase, H=240, W=320, ss=8, box=40):
 
 
 @pytest.mark.parametrize("shape,model,rms_max,rms_disk_min", [
-    (("rect", 30.0, 18.0, 0.3), "any", 0.3, 1.0),     # measured: any 0.17/0.21 px, disk fit 0.29/1.18
+    (("rect", 30.0, 18.0, 0.3), "any", 0.3, 1.0),     # measured: any 0.18/0.21 px, disk fit 0.29/1.18
     (("rect", 30.0, 18.0, 0.9), "any", 0.3, 1.0),     # any 0.16/0.23, disk fit 0.82/1.26
-    (("ring", 6.0, 12.0), "disk", 0.1, None)])        # disk fit 0.01/0.06 (any: 0.03/0.82)
+    (("ring", 6.0, 12.0), "disk", 0.1, None)])        # disk fit 0.01/0.06 (any: 0.05/0.82)
 def test_detector_centre_of_striped_panels_and_rings(shape, model, rms_max, rms_disk_min):
     """Over the stripes' phase (16 phases of an 8-line period): the detector's centre against
     the blob's exact image centroid, for the model :func:`benchmark.pipeline.detect_params`

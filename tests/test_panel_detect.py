@@ -163,9 +163,9 @@ def test_panel_centre_is_its_image_centroid_through_the_lens_falloff():
     cos^4 falloff (1.6 to 1 across the corner panel), over 8 phases of the stripes of the
     lowest and the highest frequency: the detector's centre against the panel's exact image
     centroid (its covered area's; the renderer's, issue 18's check) is unbiased, mean within
-    0.1 px per axis (measured: 0.011 px across the stripes, 0.046 px along), and within 0.3 px
+    0.1 px per axis (measured: 0.011 px across the stripes, 0.034 px along), and within 0.3 px
     rms across the stripes (0.20: the outermost lines' coverage is not seen when they fall in a
-    dark stripe) and 0.2 px along (0.14).  The intensity-weighted centroid, which the falloff
+    dark stripe) and 0.2 px along (0.13).  The intensity-weighted centroid, which the falloff
     pulls towards the frame's centre, is off by up to 2.4 px (more than 1 px asserted)."""
     F = falloff()
     yy, xx = np.mgrid[0:H, 0:W]

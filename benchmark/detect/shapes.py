@@ -37,6 +37,10 @@ from .measure import Measured, prepare_blob
 from .params import DetectParams
 
 DARK = 0.25        # a line below this fraction of the brightest line's gain is in a dark stripe
+# a line's chord: its pixels at this fraction of its brightest or more; low enough to keep the
+# whole chord of a corner panel that the lens' falloff dims 2 to 1 from end to end, high enough
+# to stay ~4 noise sigma above the dimmest panels' background (office-panels: 45 DN, sigma 3.5)
+CHORD_LEVEL = 0.35
 
 
 def line_centroid(I: np.ndarray, dil: np.ndarray, axis: int, level: float) -> tuple[float, float,
@@ -61,7 +65,7 @@ def line_centroid(I: np.ndarray, dil: np.ndarray, axis: int, level: float) -> tu
         g[last] = max(g[last], g[last - 1] if lit[last - 1] else 0.0)
     s = A[lines].sum(axis=1)
     W_lit = s / g[lines]
-    c_lit = np.array([_chord_centre(A[r], level) for r in lines])
+    c_lit = np.array([_chord_centre(A[r], CHORD_LEVEL) for r in lines])
     idx = np.arange(first, last + 1)
     W = np.interp(idx, lines, W_lit)
     c = np.interp(idx, lines, c_lit)
@@ -82,10 +86,10 @@ def line_centroid(I: np.ndarray, dil: np.ndarray, axis: int, level: float) -> tu
 
 def _chord_centre(row: np.ndarray, level: float) -> float:
     """The middle of a line's chord: from its first to its last pixel at ``level`` of its
-    brightest or more, each end widened by the partly covered pixels beyond it (their sum over
-    the level of the chord's nearest three pixels).  Unlike the line's intensity-weighted mean
+    brightest or more (:data:`CHORD_LEVEL`), each end widened by the partly covered pixels beyond
+    it (their sum over the level of the chord's nearest three pixels).  Unlike the line's intensity-weighted mean
     it does not move with a gradient along the line (the lens' cos^4 falloff, 4 to 1 from the
-    centre to the corner of a 97-degree camera, makes one of ~1.4 across a panel)."""
+    centre to the corner of a 97-degree camera, makes one of up to 2 along a panel's line)."""
     on = np.nonzero(row >= level * row.max())[0]
     i0, i1 = int(on[0]), int(on[-1])
     a = i0 - 0.5 - row[:i0].sum() / row[i0:min(i0 + 3, i1 + 1)].mean()
