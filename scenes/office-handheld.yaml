@@ -36,7 +36,10 @@ leds:
   shape: {type: disk, radius_m: {uniform: [0.05, 0.08]}}
   luminous_flux_lm: {uniform: [600, 1200]}
   # counts left out: every LED on (one frame per pose)
-  modulation: {type: frequency, start_hz: 2000, step_hz: 400, duty: 0.5}
+  # 1.5 to 6.0 kHz in 300 Hz steps: below half the line rate of every camera here as rendered
+  # (6.25 kHz at 80 us a line, sm-j730gm-front; 2.0 to 8.0 kHz put four LEDs above it, and they
+  # were read as other LEDs); 1.5 kHz still gives a 5 cm disk's blob more than one period
+  modulation: {type: frequency, start_hz: 1500, step_hz: 300, duty: 0.5}
 camera: {choice: [pixel-3-rear, iphone-8-rear, sm-j730gm-front]}
 poses:
   type: random

@@ -182,3 +182,19 @@ def test_bad_lens_from_the_cli_is_one_line_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "camera.distortion.k1" in err[0] and str(path) in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_frequencies_the_lines_cannot_sample_are_refused_in_decoded_mode():
+    """ci-small's lines at render scale 1 are 50 us apart: 10 kHz is half their rate.  A decoded
+    scene up to 10.8 kHz is refused, naming the limit; the same LEDs in oracle mode (ids from the
+    ground truth), or up to 9.6 kHz, load."""
+    mod = {"type": "frequency", "start_hz": 2000, "step_hz": 1100, "duty": 0.5}   # 9 LEDs: 2.0..10.8 kHz
+    d = edit("leds.modulation", mod)
+    d["evaluation"] = {"mode": "decoded"}
+    with pytest.raises(SceneError, match=r"leds\.modulation: 10800 Hz is at or above 10000 Hz, half the line rate"):
+        scene_from_dict(d)
+    d["evaluation"] = {"mode": "oracle"}
+    scene_from_dict(d)
+    d["evaluation"] = {"mode": "decoded"}
+    d["leds"]["modulation"]["step_hz"] = 950
+    assert max(scene_from_dict(d).leds.modulation.frequencies_hz) < 10000

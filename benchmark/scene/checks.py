@@ -66,6 +66,26 @@ def check_leds_apart(scene: Scene) -> None:
                              "apart, closer than one diameter)")
 
 
+def check_frequencies(scene: Scene) -> None:
+    """Ids read from the light need every LED's stripes sampled: a frequency at or above half the
+    line rate of the camera as rendered (its ``row_time_s`` over ``render.scale``) aliases onto a
+    lower one, often another LED's, and is read as that LED (office-handheld's 6.4 to 8 kHz at
+    80 µs a line: none of its 30 blobs read right, 20 read as another LED)."""
+    mod, ev = scene.leds.modulation, scene.evaluation
+    if mod.type != "frequency" or ev is None or ev.mode != "decoded":
+        return
+    line_s = Camera.from_spec(scene.camera, scene.render.scale).row_time_s
+    if line_s <= 0:
+        return
+    nyquist = 0.5 / line_s
+    top = max(mod.frequencies_hz)
+    if top >= nyquist:
+        raise ValueError(f"leds.modulation: {top:g} Hz is at or above {nyquist:.0f} Hz, half the line rate of "
+                         f"{scene.camera.name} at render.scale {scene.render.scale:g} ({line_s * 1e6:.3g} us a "
+                         "line): its stripes alias onto a lower frequency, another LED's, in decoded mode; "
+                         "lower start_hz/step_hz or raise render.scale")
+
+
 def _pose_boxes(scene: Scene) -> list[tuple[str, float, float, float]]:
     """(key, low, high, top) of the camera centre along x, y and z; top: the room's side (x, y) or
     the LEDs' height (z)."""
@@ -279,7 +299,7 @@ def check_distortion(scene: Scene) -> None:
 # In this order: the first that fails names the scene's error.
 CHECKS: tuple[Callable[[Scene], None], ...] = (
     check_image_size, check_distortion, check_led_height, check_leds_placed, check_leds_in_room,
-    check_leds_apart, check_poses, check_furniture, check_fixture, check_window)
+    check_leds_apart, check_frequencies, check_poses, check_furniture, check_fixture, check_window)
 
 
 def check_scene(scene: Scene) -> None:
