@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from . import _kernels as _k
 from .params import DEFAULT_PARAMS
 
 _EPS_2POINT = float(np.finfo(float).eps) ** 0.5
@@ -45,21 +46,18 @@ def coverage(p, xs, ys):
 
 
 def coverage_rows(P, xs, ys, with_d: bool = False):
-    """:func:`coverage` for each row of P (k, ≥5) at once: (k, N) (and the signed distances)."""
+    """:func:`coverage` for each row of P (k, ≥5) at once: (k, N) (and the signed distances:
+    ``d = (ρ − 1) / |∇ρ|``, ρ the pixel's elliptical radius, so ``clip(½ − d, 0, 1)``; the
+    loop is :func:`benchmark.detect._kernels.coverage`)."""
     P = np.asarray(P, dtype=float)
-    col = lambda f: np.array([f(q) for q in P])[:, None]      # noqa: E731 (scalars as in coverage)
-    u0, v0 = P[:, 0:1], P[:, 1:2]
+    col = lambda f: np.array([f(q) for q in P])      # noqa: E731 (Python's math, row by row)
     a, b = col(lambda q: math.exp(q[2])), col(lambda q: math.exp(q[3]))
     c, s = col(lambda q: math.cos(q[4])), col(lambda q: math.sin(q[4]))
-    dx, dy = xs[None, :] - u0, ys[None, :] - v0
-    xr = c * dx + s * dy
-    yr = -s * dx + c * dy
-    qa, qb = xr / a, yr / b
-    rho = np.sqrt(qa * qa + qb * qb) + 1e-12
-    grad = np.sqrt((xr / (a * a)) ** 2 + (yr / (b * b)) ** 2) / rho + 1e-12
-    d = (rho - 1.0) / grad
-    cov = np.clip(0.5 - d, 0.0, 1.0)
-    return (cov, d) if with_d else cov
+    xs, ys = np.broadcast_arrays(np.asarray(xs, dtype=float), np.asarray(ys, dtype=float))
+    cov, d = _k.coverage(np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]), a, b, c, s,
+                         xs.ravel(), ys.ravel())
+    shape = (len(P),) + xs.shape          # (pixels given as an image: its shape)
+    return (cov.reshape(shape), d.reshape(shape)) if with_d else cov.reshape(shape)
 
 
 class _DiskModel:
@@ -102,9 +100,9 @@ class _DiskModel:
             self.sv = np.bincount(line, weights=self.v_unsat, minlength=n_lines)
         self.last = {}                 # the coverage of the last single evaluation (for jac)
 
-    def _gains(self, P, cu, idx, num, den):
-        """Each line's gain (k, n_lines) and, with ``offsets``, base (else None)."""
-        k, n_lines = len(P), self.n_lines
+    def _gains(self, P, num, den, sc):
+        """Each line's gain (k, n_lines) and, with ``offsets``, base (else None), from the sums
+        of :func:`~benchmark.detect._kernels.line_sums`."""
         G = np.array([math.exp(q[5]) for q in P])[:, None] if self.has_sat else None
         if not self.offsets:
             g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
@@ -113,7 +111,6 @@ class _DiskModel:
             return np.maximum(g, 0.0), None
         # per line, least squares of v ≈ g·c + b over its unsaturated pixels
         n1, sv = self.n1, self.sv
-        sc = np.bincount(idx.ravel(), weights=cu.ravel(), minlength=k * n_lines).reshape(k, n_lines)
         det = n1 * den - sc * sc
         well = det > 1e-9 * np.maximum(n1 * den, 1e-30)
         g = np.where(well, (n1 * num - sc * sv) / np.where(well, det, 1.0), 0.0)
@@ -127,19 +124,12 @@ class _DiskModel:
         """Residuals of k parameter vectors (rows of P) given their coverages: (k, n_pix + 1),
         each row equal to what one vector alone gives (the same elementwise operations, the same
         sums)."""
-        k, n_lines, line, n_pix = len(P), self.n_lines, self.line, self.n_pix
-        cu = np.where(self.unsat, cov, 0.0) if self.any_sat else cov
-        idx = line[None, :] + n_lines * np.arange(k)[:, None] if k > 1 else line
-        num = np.bincount(idx.ravel(), weights=(self.v_unsat * cov).ravel(), minlength=k * n_lines)
-        den = np.bincount(idx.ravel(), weights=(cu * cov).ravel(), minlength=k * n_lines)
-        num, den = num.reshape(k, n_lines), den.reshape(k, n_lines)
-        g, b = self._gains(P, cu, idx, num, den)
-        pred = g[:, line] * cov if b is None else g[:, line] * cov + b[:, line]
-        out = np.empty((k, n_pix + 1))
-        if self.any_sat:
-            out[:, :n_pix] = np.where(self.unsat, self.v - pred, np.minimum(pred - self.satl, 0.0))
-        else:
-            np.subtract(self.v, pred, out=out[:, :n_pix])
+        n_pix = self.n_pix
+        cov = np.ascontiguousarray(cov)
+        g, b = self._gains(P, *_k.line_sums(cov, self.line, self.n_lines, self.v_unsat, self.unsat))
+        out = np.empty((len(P), n_pix + 1))
+        _k.pixel_residuals(cov, g, g if b is None else b, b is not None, self.line, self.v,
+                           self.unsat, self.satl, out)
         # a weak prior for nearly degenerate blobs: the axis ratio of a fronto-parallel disk (fy/fx)
         for j, q in enumerate(P):
             want = self.log_aspect if abs(math.cos(q[4])) >= abs(math.sin(q[4])) else -self.log_aspect
@@ -370,9 +360,7 @@ def _project_out_lines(model: _DiskModel, p: np.ndarray, cov: np.ndarray, W: np.
     unsat, line, n_lines = model.unsat, model.line, model.n_lines
     W = np.where(unsat[:, None], W, 0.0)
     cu = np.where(unsat, cov, 0.0)
-    g, _ = model._gains(p[None, :], cu[None, :], line, *[
-        np.bincount(line, weights=x, minlength=n_lines)[None, :]
-        for x in (model.v_unsat * cov, cu * cov)])
+    g, _ = model._gains(p[None, :], *_k.line_sums(cov[None, :], line, n_lines, model.v_unsat, unsat))
     free = (g[0] > 0) & ~(model.sat_line if model.has_sat else np.zeros(n_lines, bool))
     bases = [cu, unsat.astype(float)] if model.offsets else [cu]
     X = np.stack(bases, axis=-1)                                       # (n_pix, m)
