@@ -394,6 +394,7 @@ class Frame:
     peak_min: float = 0.0              # a blob's brightest pixel must reach this
     saturation_dn: float | None = None
     rois: list | None = None           # a big photo's regions of interest (photo_rois), if made
+    region_maps: list | None = None    # ... and its maps there: (box, seg, bgmap, thr_map) each
     smooth: np.ndarray | None = None   # a photo's ``img`` blurred by ``photo_blur``, if made
 
     def gray(self, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
@@ -401,6 +402,16 @@ class Frame:
         if self.regions:
             return to_gray(self.src[y0:y1, x0:x1]) - np.float32(self.black)
         return self.img[y0:y1, x0:x1]
+
+    def photo_maps(self, y0: int, y1: int, x0: int, x1: int) -> tuple[np.ndarray, ...]:
+        """A photo's (seg, bgmap, thr_map) on a box: the whole frame's, or those of the region
+        (a big photo's, :mod:`~benchmark.detect.photo_rois`) that holds the box."""
+        if self.region_maps is None:
+            return self.seg[y0:y1, x0:x1], self.bgmap[y0:y1, x0:x1], self.thr_map[y0:y1, x0:x1]
+        for (a, b, c, d), *maps in self.region_maps:
+            if a <= y0 and y1 <= b and c <= x0 and x1 <= d:
+                return tuple(m[y0 - a:y1 - a, x0 - c:x1 - c] for m in maps)
+        raise ValueError(f"box {(y0, y1, x0, x1)} is in none of the photo's regions")
 
     def whole(self) -> np.ndarray:
         """The whole frame to segment (made on the regions path when regions do not pay)."""

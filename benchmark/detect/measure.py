@@ -92,8 +92,8 @@ def crop_blobs(fr: Frame, blobs: list[Blob]) -> list[Crop]:
         m[bl.y0 - y0:bl.y0 - y0 + h, bl.x0 - x0:bl.x0 - x0 + w] = bl.mask
         dil = cv2.dilate(m.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
         ring = ~dil
-        if fr.bgmap is not None and ring.sum() >= 8:
-            ss = fr.seg[y0:y1, x0:x1]
+        if fr.photo and ring.sum() >= 8:
+            ss = fr.photo_maps(y0, y1, x0, x1)[0]
             if float(ss[m].max() - np.median(ss[ring])) < fr.peak_min - fr.bg:
                 continue
         crops.append(Crop(x0, y0, sub, m, dil, bl.pieces, int(bl.mask.sum())))
@@ -117,11 +117,11 @@ def prepare_blob(fr: Frame, c: Crop) -> BlobImage:
     """The crop minus its local background (the median of its surroundings, unless that is
     implausibly bright: another blob's light), its clipped pixels and its stripe axis."""
     ring = ~c.dil
-    if fr.bgmap is None:
+    if not fr.photo:
         base, above = fr.bg, fr.thr - fr.bg
     else:
-        box = (slice(c.y0, c.y0 + c.sub.shape[0]), slice(c.x0, c.x0 + c.sub.shape[1]))
-        base, above = float(np.median(fr.bgmap[box])), float(np.median(fr.thr_map[box]))
+        _, bgmap, thr_map = fr.photo_maps(c.y0, c.y0 + c.sub.shape[0], c.x0, c.x0 + c.sub.shape[1])
+        base, above = float(np.median(bgmap)), float(np.median(thr_map))
     local_bg = float(np.median(c.sub[ring])) if ring.sum() >= 8 else base
     from_ring = ring.sum() >= 8
     if not np.isfinite(local_bg) or local_bg > base + above:

@@ -43,9 +43,9 @@ _REL = 1e-4        # bounds loosened by this much (relative) against float32 rou
 
 
 def photo_levels(fr: Frame, aspect: float, params: DetectParams) -> bool:
-    """A big photo's maps (``fr.seg``, ``fr.bgmap``, ``fr.thr_map``: exact in ``fr.rois``, zero
-    elsewhere), its peak and noise, as the whole-frame path makes them; False (``fr``
-    untouched) where the whole frame must be made instead."""
+    """A big photo's maps (``fr.region_maps``: each region's box, padded, with the image to
+    segment, the background and the threshold maps there, as the whole-frame path makes them),
+    its peak and noise; False (``fr`` untouched) where the whole frame must be made instead."""
     pb = photo_blocks(fr.img, params, fr.smooth)
     f, H, W = params.roi_factor, fr.H, fr.W
     lower = map_lower_bounds(pb.small, H, W, f)
@@ -73,14 +73,14 @@ def photo_levels(fr: Frame, aspect: float, params: DetectParams) -> bool:
         peak = float(outside)            # no region: nothing is segmented, whatever the peak
     fr.bg, fr.peak, fr.thr, fr.rois = 0.0, peak, 1.0, rois
     fr.sigma_px = diff_sigma(fr.img, params.noise_lag, params.bg_samples)
-    fr.seg, fr.bgmap, fr.thr_map = (np.zeros((H, W), np.float32) for _ in range(3))
-    for (y0, y1, x0, x1), (seg, bgmap, noise) in zip(boxes, parts):
+    # kept box by box, not written into frame-sized arrays: three fresh 50 MB arrays cost more
+    # to fault in, page by page, than the regions' maps cost to make
+    fr.region_maps = []
+    for box, (seg, bgmap, noise) in zip(boxes, parts):
         # the whole-frame path's expressions (background._photo_levels), on the box
         thr = np.maximum(params.k_sigma * np.maximum(noise, 1.0 / math.sqrt(12.0)),
                          params.rel_threshold * fr.peak)
-        fr.seg[y0:y1, x0:x1] = seg / thr
-        fr.bgmap[y0:y1, x0:x1] = bgmap
-        fr.thr_map[y0:y1, x0:x1] = thr
+        fr.region_maps.append((box, *(m.astype(np.float32, copy=False) for m in (seg / thr, bgmap, thr))))
     return True
 
 

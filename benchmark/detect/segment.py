@@ -373,7 +373,7 @@ def find_blobs(fr: Frame, aspect: float, max_gap: float | None, params: DetectPa
         return segment(fr.whole(), fr.thr, aspect, max_gap, peak_min=fr.peak_min, params=params)
     blobs = []
     for y0, y1, x0, x1, allowed in rois:
-        img = fr.seg[y0:y1, x0:x1] if fr.photo else fr.gray(y0, y1, x0, x1)
+        img = fr.photo_maps(y0, y1, x0, x1)[0] if fr.photo else fr.gray(y0, y1, x0, x1)
         for bl in segment(img, fr.thr, aspect, max_gap, peak_min=fr.peak_min, allowed=allowed,
                           params=params):
             bl.x0 += x0
