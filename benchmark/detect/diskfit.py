@@ -236,8 +236,15 @@ def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: 
 # ------------------------------------------------------------------------ shapes around the fit
 def filled_hull(mask: np.ndarray) -> np.ndarray:
     """(uint8) the mask's convex hull, filled (stripes leave gaps inside a blob)."""
+    # the hull of each line's two end pixels is the hull of them all (every vertex is one), at a
+    # tenth of the cost for a big blob: the same vertices, in the same order
+    m = mask.astype(bool)
+    rows = np.flatnonzero(m.any(axis=1))
+    left = m[rows].argmax(axis=1)
+    right = m.shape[1] - 1 - m[rows, ::-1].argmax(axis=1)
+    ends = np.stack([np.stack([left, rows], 1), np.stack([right, rows], 1)], 1).astype(np.int32)
     filled = np.zeros(mask.shape, np.uint8)
-    cv2.fillConvexPoly(filled, cv2.convexHull(cv2.findNonZero(mask.astype(np.uint8))), 1)
+    cv2.fillConvexPoly(filled, cv2.convexHull(ends.reshape(-1, 1, 2)), 1)
     return filled
 
 
