@@ -139,9 +139,10 @@ class _DiskModel:
     def resid(self, p):
         P = np.asarray(p, dtype=float)[None, :]
         cov, d = coverage_rows(P, self.xs, self.ys, with_d=True)
+        r = self.residuals(P, cov)[0]
         self.last.clear()
-        self.last[P.tobytes()] = (cov, d)
-        return self.residuals(P, cov)[0]
+        self.last[P.tobytes()] = (cov, d, r.copy())
+        return r
 
     def jac(self, p):
         # forward differences with the steps of scipy's '2-point' scheme at diff_step=1e-4, all
@@ -156,22 +157,30 @@ class _DiskModel:
         # outside keep their coverage (exactly 1 or 0), and only a band around the edge needs
         # the model evaluated again; the rest is the base point's (the same numbers as the full
         # evaluation, at a fraction of its cost).
+        # (least squares asks for the Jacobian where it has just had the residuals: those are
+        # the base point's row, kept from then)
         hit = self.last.get(P[:1].tobytes())
-        cov0, d0 = hit if hit is not None else coverage_rows(P[:1], self.xs, self.ys, with_d=True)
+        if hit is None:
+            (cov0, d0), R0 = coverage_rows(P[:1], self.xs, self.ys, with_d=True), None
+        else:
+            cov0, d0, R0 = hit
+        first = 0 if R0 is None else 1         # the first row to evaluate
         reach = math.hypot(self.w, self.h_img) + math.hypot(p[0], p[1])
         shift = (abs(h[0]) + abs(h[1]) + reach * (abs(math.expm1(h[2])) + abs(math.expm1(h[3]))
                                                   + abs(h[4])))
         band = np.abs(d0[0]) < 1.5 + 4.0 * shift
         nb = int(band.sum())
         if nb > 0.7 * self.n_pix or not np.all(np.isfinite(d0)):
-            R = self.residuals(P, coverage_rows(P, self.xs, self.ys))
+            R = self.residuals(P[first:], coverage_rows(P[first:], self.xs, self.ys))
         else:
             bi = np.nonzero(band)[0]
-            cov = np.repeat(cov0, len(P), axis=0)
-            cov[1:, bi] = coverage_rows(P[1:], self.xs[bi], self.ys[bi])
-            R = self.residuals(P, cov)
+            cov = np.repeat(cov0, len(P) - first, axis=0)
+            cov[1 - first:, bi] = coverage_rows(P[1:], self.xs[bi], self.ys[bi])
+            R = self.residuals(P[first:], cov)
+        if R0 is None:
+            R0, R = R[0], R[1:]
         dx = (p + h) - p
-        return ((R[1:] - R[0]) / dx[:, None]).T
+        return ((R - R0) / dx[:, None]).T
 
 
 def _solve(model: _DiskModel, init: tuple, batched: bool, tol: float):
