@@ -84,3 +84,47 @@ def pixel_residuals(cov, g, base, with_base, line, v, unsat, satl, out):
             else:
                 r = pred - satl
                 out[j, i] = r if (r <= 0.0 or r != r) else 0.0
+
+
+# ------------------------------------------------------------- a photo's opening (opening.py)
+_F32_2 = types.Array(types.float32, 2, "C", readonly=True)
+
+
+@nb.njit(inline="always")
+def _pick(x, y, take_min):
+    # np.minimum / np.maximum: x where it wins, or where it is NaN
+    if take_min:
+        return x if (x < y or x != x) else y
+    return x if (x > y or x != x) else y
+
+
+@nb.njit(types.void(_F32_2, types.int64, types.boolean, types.float32[:, ::1]), cache=True)
+def running_rows(a, k, take_min, out):
+    """``out`` (n − k + 1, m): the smallest (``take_min``) or largest value of each k consecutive
+    rows of ``a``.  van Herk / Gil–Werman, three comparisons a pixel whatever k: the window
+    starting at row i of a block of k rows is the block's suffix from i and the next block's
+    prefix to i + k − 1; the suffixes are written into ``out`` and the prefixes, one running
+    row, taken into them (no (n, m) buffers)."""
+    n, m = a.shape
+    n_out = n - k + 1
+    s = np.empty(m, np.float32)
+    p = np.empty(m, np.float32)
+    for lo in range(0, n_out, k):
+        hi = min(lo + k, n)
+        s[:] = a[hi - 1]
+        if hi - 1 < n_out:
+            out[hi - 1] = s
+        for i in range(hi - 2, lo - 1, -1):
+            for j in range(m):
+                s[j] = _pick(s[j], a[i, j], take_min)
+            if i < n_out:
+                out[i] = s
+        for t in range(1, min(k, n_out - lo)):
+            r = lo + k - 1 + t
+            if t == 1:
+                p[:] = a[r]
+            else:
+                for j in range(m):
+                    p[j] = _pick(p[j], a[r, j], take_min)
+            for j in range(m):
+                out[lo + t, j] = _pick(out[lo + t, j], p[j], take_min)

@@ -6,8 +6,8 @@ The opening (erosion, then dilation, by a square of half the background span: so
 whole frame, and it matters only where it rises above the smooth map: by a window's or a bright
 wall's edge.  An upper bound per block (:func:`opening_upper`) says where it cannot;
 :func:`opening` makes it exactly on a box (running minima and maxima, van Herk / Gil–Werman, on
-the box and the 2 · ⌊k/2⌋ px around it), and :func:`raise_to_opening` raises a background map
-to it on the boxes :func:`opening_boxes` gives.  The numbers are OpenCV's ``erode`` and
+the box and the 2 · ⌊k/2⌋ px around it: :func:`benchmark.detect._kernels.running_rows`), and
+:func:`raise_to_opening` raises a background map to it on the boxes :func:`opening_boxes` gives.  The numbers are OpenCV's ``erode`` and
 ``dilate`` on the whole frame (pixels beyond the frame take no part), exactly.
 """
 from __future__ import annotations
@@ -15,9 +15,12 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-#: OpenCV's erosion costs about k / 160 times the running minima here per pixel (measured: 2.4
-#: at k = 385): boxes whose openings would cost more than the whole frame's are made at once
-CV_COST_PER_TAP = 1.0 / 160.0
+from . import _kernels as _k
+
+#: OpenCV's erosion costs about k / 60 times the running minima here per pixel (measured: 1/50
+#: to 1/76 of k at k = 385, CPU time on a busy machine): boxes whose openings would cost more
+#: than the whole frame's are made at once
+CV_COST_PER_TAP = 1.0 / 60.0
 
 
 def opening(sm: np.ndarray, k: int, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
@@ -28,29 +31,24 @@ def opening(sm: np.ndarray, k: int, y0: int, y1: int, x0: int, x1: int) -> np.nd
     Y0, X0 = y0 - 2 * h, x0 - 2 * h
     a = np.full((y1 - y0 + 4 * h, x1 - x0 + 4 * h), np.inf, np.float32)
     a[max(-Y0, 0):H - Y0, max(-X0, 0):W - X0] = sm[max(Y0, 0):y1 + 2 * h, max(X0, 0):x1 + 2 * h]
-    e = _running(_running(a.T, k, np.minimum, np.inf).T, k, np.minimum, np.inf)
-    # e covers rows y0 − h … y1 + h and columns x0 − h … x1 + h; beyond the frame it is no pixel
+    # a square's extreme is its columns' extreme of its rows' (in either order: no rounding);
+    # each pass runs along the rows of a contiguous array, the second one on the transpose
+    eT = _running(cv2.transpose(_running(a, k, True)), k, True)
+    # the erosion, transposed, covers columns x0 − h … x1 + h (its rows) and rows y0 − h … y1 + h
+    # (its columns); beyond the frame it is no pixel
     ys, xs = np.arange(y0 - h, y1 + h), np.arange(x0 - h, x1 + h)
-    e[(ys < 0) | (ys >= H), :] = -np.inf
-    e[:, (xs < 0) | (xs >= W)] = -np.inf
-    return _running(_running(e.T, k, np.maximum, -np.inf).T, k, np.maximum, -np.inf)
+    eT[(xs < 0) | (xs >= W), :] = -np.inf
+    eT[:, (ys < 0) | (ys >= H)] = -np.inf
+    return _running(cv2.transpose(_running(eT, k, False)), k, False)
 
 
-def _running(a: np.ndarray, k: int, op, fill: float) -> np.ndarray:
-    """``op`` (np.minimum or np.maximum) over each k consecutive rows of ``a``: (n − k + 1, m).
-    Prefix and suffix extremes within blocks of k rows, so that each window is one block's
-    suffix and the next one's prefix (van Herk / Gil–Werman: three operations a pixel)."""
-    n, m = a.shape
-    nb = -(-n // k)
-    g = np.full((nb * k, m), fill, a.dtype)
-    g[:n] = a
-    g = g.reshape(nb, k, m)
-    s = g.copy()
-    for j in range(1, k):
-        op(g[:, j - 1], g[:, j], out=g[:, j])
-        op(s[:, k - j], s[:, k - j - 1], out=s[:, k - j - 1])
-    g, s = g.reshape(nb * k, m), s.reshape(nb * k, m)
-    return op(s[:n - k + 1], g[k - 1:n])
+def _running(a: np.ndarray, k: int, take_min: bool) -> np.ndarray:
+    """The extreme of each k consecutive rows of ``a`` (:func:`benchmark.detect._kernels.running_rows`),
+    into an array that numpy allocates: its big arrays are faulted in by huge pages, numba's
+    4 kB at a time (a cost several times the loop's own)."""
+    out = np.empty((a.shape[0] - k + 1, a.shape[1]), np.float32)
+    _k.running_rows(a, k, take_min, out)
+    return out
 
 
 def opening_upper(sm: np.ndarray, f: int, k: int) -> np.ndarray:
