@@ -21,35 +21,48 @@ _I1 = types.Array(types.int64, 1, "A", readonly=True)
 _B1 = types.Array(types.boolean, 1, "A", readonly=True)
 _F1 = types.Array(types.float64, 1, "A", readonly=True)
 _F2 = types.Array(types.float64, 2, "A", readonly=True)
+_C1 = types.Array(types.float64, 1, "C", readonly=True)
 _OUT2 = types.float64[:, :]
 
 
-@nb.njit(types.UniTuple(types.float64[:, :], 2)(_F1, _F1, _F1, _F1, _F1, _F1, _F1, _F1), cache=True)
+@nb.njit(types.UniTuple(types.float64[:, ::1], 2)(_C1, _C1, _C1, _C1, _C1, _C1, _C1, _C1),
+         cache=True, error_model="numpy")
 def coverage(u0, v0, a, b, c, s, xs, ys):
     """(coverage, signed distance) (k, n) of pixels (xs, ys) for k ellipses (centre u0, v0,
-    semi-axes a, b, cos c and sin s of the angle): see :func:`~benchmark.detect.diskfit.coverage_rows`."""
+    semi-axes a, b, cos c and sin s of the angle): see :func:`~benchmark.detect.diskfit.coverage_rows`.
+    (Contiguous inputs, each output row written through its own view, and numpy's error model,
+    IEEE infinities for a division by zero as numpy gives them and no check in the loop: it
+    vectorises.)"""
     k, n = u0.shape[0], xs.shape[0]
     cov = np.empty((k, n))
     dist = np.empty((k, n))
     for j in range(k):
-        aa, bb = a[j] * a[j], b[j] * b[j]
+        uj, vj, aj, bj, cj, sj = u0[j], v0[j], a[j], b[j], c[j], s[j]
+        aa, bb, ns = aj * aj, bj * bj, -sj
+        cr, dr = cov[j], dist[j]
         for i in range(n):
-            dx, dy = xs[i] - u0[j], ys[i] - v0[j]
-            xr = c[j] * dx + s[j] * dy
-            yr = -s[j] * dx + c[j] * dy
-            qa, qb = xr / a[j], yr / b[j]
+            dx = xs[i] - uj
+            dy = ys[i] - vj
+            xr = cj * dx + sj * dy
+            yr = ns * dx + cj * dy
+            qa = xr / aj
+            qb = yr / bj
             rho = math.sqrt(qa * qa + qb * qb) + 1e-12
-            ga, gb = xr / aa, yr / bb
+            ga = xr / aa
+            gb = yr / bb
             grad = math.sqrt(ga * ga + gb * gb) / rho + 1e-12
             d = (rho - 1.0) / grad
             x = 0.5 - d
             # np.clip(x, 0, 1), NaN kept
-            cov[j, i] = x if x != x else min(max(x, 0.0), 1.0)
-            dist[j, i] = d
+            x = 0.0 if x < 0.0 else x
+            x = 1.0 if x > 1.0 else x
+            cr[i] = x
+            dr[i] = d
     return cov, dist
 
 
-@nb.njit(types.UniTuple(types.float64[:, :], 3)(_F2, _I1, types.int64, _F1, _B1), cache=True)
+@nb.njit(types.UniTuple(types.float64[:, :], 3)(_F2, _I1, types.int64, _F1, _B1), cache=True,
+         error_model="numpy")
 def line_sums(cov, line, n_lines, v_unsat, unsat):
     """Per parameter vector and line, Σ v·c, Σ c_u·c and Σ c_u over the line's pixels in pixel
     order (``np.bincount``'s), c a pixel's coverage and c_u the same where it is not clipped."""
@@ -68,7 +81,8 @@ def line_sums(cov, line, n_lines, v_unsat, unsat):
     return num, den, sc
 
 
-@nb.njit(types.void(_F2, _F2, _F2, types.boolean, _I1, _F1, _B1, types.float64, _OUT2), cache=True)
+@nb.njit(types.void(_F2, _F2, _F2, types.boolean, _I1, _F1, _B1, types.float64, _OUT2), cache=True,
+         error_model="numpy")
 def pixel_residuals(cov, g, base, with_base, line, v, unsat, satl, out):
     """``out[:, :n]``: each pixel's residual under its line's gain ``g`` (and ``base``): the value
     minus the prediction, or for a clipped pixel min(prediction − clip level, 0) (it is only

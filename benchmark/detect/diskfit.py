@@ -55,7 +55,7 @@ def coverage_rows(P, xs, ys, with_d: bool = False):
     c, s = col(lambda q: math.cos(q[4])), col(lambda q: math.sin(q[4]))
     xs, ys = np.broadcast_arrays(np.asarray(xs, dtype=float), np.asarray(ys, dtype=float))
     cov, d = _k.coverage(np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]), a, b, c, s,
-                         xs.ravel(), ys.ravel())
+                         np.ascontiguousarray(xs).ravel(), np.ascontiguousarray(ys).ravel())
     shape = (len(P),) + xs.shape          # (pixels given as an image: its shape)
     return (cov.reshape(shape), d.reshape(shape)) if with_d else cov.reshape(shape)
 
