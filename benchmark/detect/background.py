@@ -24,15 +24,16 @@ _REC601 = np.array([0.299, 0.587, 0.114], np.float32)
 _GRAY_ROWS = 32                 # rows converted at a time: a block that stays in the cache
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
+def to_gray(image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Grey values (float32): colour by Rec. 601 weights, a few rows at a time (the same numbers
-    as converting the whole image at once, without its float copy of three channels)."""
+    as converting the whole image at once, without its float copy of three channels); a colour
+    image's into ``out`` (float32, its height and width) where given."""
     img = np.asarray(image)
     if img.ndim == 3:
         if img.shape[2] == 1:
             img = img[..., 0]
         else:
-            out = np.empty(img.shape[:2], np.float32)
+            out = np.empty(img.shape[:2], np.float32) if out is None else out
             for r in range(0, img.shape[0], _GRAY_ROWS):
                 np.matmul(img[r:r + _GRAY_ROWS, :, :3].astype(np.float32), _REC601,
                           out=out[r:r + _GRAY_ROWS])
@@ -57,7 +58,7 @@ def gray_smoothed(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarr
     done = 0
     for r in range(0, H, 2 * _GRAY_ROWS):
         end = min(r + 2 * _GRAY_ROWS, H)
-        g[r:end] = to_gray(img[r:end])
+        to_gray(img[r:end], out=g[r:end])
         top = H if end == H else end - reach          # rows whose neighbours are all converted
         if top > done:
             a, b = max(done - reach, 0), min(top + reach, H)
