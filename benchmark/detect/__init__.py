@@ -41,12 +41,16 @@ noise come from a sparse grid of ``bg_samples`` pixels (a histogram for integer 
 are found in regions of interest from a block-max view, and steps 1–4 run exactly as above inside
 each region, on that region's pixels only.  A big photo (≥ ``roi_min_pixels``) has its background,
 noise and threshold maps made only in the regions a blob can be in (bounds per block say where),
-to the same numbers (:mod:`~benchmark.detect.photo_rois`); the opening under a photo's background
-map is made only where it can rise above the smooth map (:mod:`~benchmark.detect.opening`), and
-stripe pieces are merged with their pair matrix kept from step to step; a colour photo is
-converted to grey and smoothed band by band, its block medians come from one partition each
-(all to the same numbers as the straightforward way).  The disk fit's Jacobian
-is batched, and evaluated near the ellipse's edge only.
+to the same numbers (:mod:`~benchmark.detect.photo_rois`), and kept region by region (no
+frame-sized maps to fault in); the opening under a photo's background map is made only where it
+can rise above the smooth map (:mod:`~benchmark.detect.opening`), and stripe pieces are merged
+with their pair matrix kept from step to step; a colour photo is converted to grey and smoothed
+band by band, its block medians come from one partition each (all to the same numbers as the
+straightforward way).  The disk fit's Jacobian is batched, and evaluated near the ellipse's edge
+only.  The disk model's per-pixel loops (coverage, line sums, residuals) and the opening's running
+minima and maxima are compiled (:mod:`~benchmark.detect._kernels`, numba): the same operations in
+the same order, so the same numbers, bit for bit (``detect_reference`` runs them too).  A 12.8 MP
+colour JPEG (``benchmarks/bench_detect.py --photo``) takes 0.2–0.3 s of CPU.
 """
 from __future__ import annotations
 
