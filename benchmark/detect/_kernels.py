@@ -1,12 +1,15 @@
-"""The disk fit's per-pixel loops, compiled (numba).
+"""The disk fit's per-pixel loops and a photo's running minima and maxima, compiled (numba).
 
 Why: a fit evaluates its model some ten to thirty times, each time on a few thousand pixels for
 up to seven parameter vectors at once (the batched Jacobian), and as numpy expressions that was
 some forty passes over (7, n) temporaries per evaluation: most of a big photo's detection time.
 These loops do the same arithmetic, operation by operation in the same order (no fused
-multiply-adds, sums accumulated pixel by pixel as ``np.bincount`` does), so every number is the
-one the numpy expressions gave.  They are compiled when this module is first imported (to
-numba's cache beside it, so later imports load them), never in the middle of a timed frame.
+multiply-adds, sums accumulated pixel by pixel as ``np.bincount`` does; minima and maxima are
+exact in any order), so every number is the one the numpy expressions gave.  They are compiled
+when this module is first imported (to numba's cache beside it, so later imports load them),
+never in the middle of a timed frame; loading them costs a process some 0.8 s of CPU once
+(numba's import and its compiler's start, measured on a busy two-core machine), which a single
+``occbench detect`` pays and a run over many frames does not notice.
 """
 from __future__ import annotations
 
