@@ -24,15 +24,16 @@ _REC601 = np.array([0.299, 0.587, 0.114], np.float32)
 _GRAY_ROWS = 32                 # rows converted at a time: a block that stays in the cache
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
+def to_gray(image: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Grey values (float32): colour by Rec. 601 weights, a few rows at a time (the same numbers
-    as converting the whole image at once, without its float copy of three channels)."""
+    as converting the whole image at once, without its float copy of three channels); a colour
+    image's into ``out`` (float32, its height and width) where given."""
     img = np.asarray(image)
     if img.ndim == 3:
         if img.shape[2] == 1:
             img = img[..., 0]
         else:
-            out = np.empty(img.shape[:2], np.float32)
+            out = np.empty(img.shape[:2], np.float32) if out is None else out
             for r in range(0, img.shape[0], _GRAY_ROWS):
                 np.matmul(img[r:r + _GRAY_ROWS, :, :3].astype(np.float32), _REC601,
                           out=out[r:r + _GRAY_ROWS])
@@ -57,7 +58,7 @@ def gray_smoothed(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarr
     done = 0
     for r in range(0, H, 2 * _GRAY_ROWS):
         end = min(r + 2 * _GRAY_ROWS, H)
-        g[r:end] = to_gray(img[r:end])
+        to_gray(img[r:end], out=g[r:end])
         top = H if end == H else end - reach          # rows whose neighbours are all converted
         if top > done:
             a, b = max(done - reach, 0), min(top + reach, H)
@@ -394,6 +395,7 @@ class Frame:
     peak_min: float = 0.0              # a blob's brightest pixel must reach this
     saturation_dn: float | None = None
     rois: list | None = None           # a big photo's regions of interest (photo_rois), if made
+    region_maps: list | None = None    # ... and its maps there: (box, seg, bgmap, thr_map) each
     smooth: np.ndarray | None = None   # a photo's ``img`` blurred by ``photo_blur``, if made
 
     def gray(self, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
@@ -401,6 +403,16 @@ class Frame:
         if self.regions:
             return to_gray(self.src[y0:y1, x0:x1]) - np.float32(self.black)
         return self.img[y0:y1, x0:x1]
+
+    def photo_maps(self, y0: int, y1: int, x0: int, x1: int) -> tuple[np.ndarray, ...]:
+        """A photo's (seg, bgmap, thr_map) on a box: the whole frame's, or those of the region
+        (a big photo's, :mod:`~benchmark.detect.photo_rois`) that holds the box."""
+        if self.region_maps is None:
+            return self.seg[y0:y1, x0:x1], self.bgmap[y0:y1, x0:x1], self.thr_map[y0:y1, x0:x1]
+        for (a, b, c, d), *maps in self.region_maps:
+            if a <= y0 and y1 <= b and c <= x0 and x1 <= d:
+                return tuple(m[y0 - a:y1 - a, x0 - c:x1 - c] for m in maps)
+        raise ValueError(f"box {(y0, y1, x0, x1)} is in none of the photo's regions")
 
     def whole(self) -> np.ndarray:
         """The whole frame to segment (made on the regions path when regions do not pay)."""

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from . import _kernels as _k
 from .params import DEFAULT_PARAMS
 
 _EPS_2POINT = float(np.finfo(float).eps) ** 0.5
@@ -45,21 +46,18 @@ def coverage(p, xs, ys):
 
 
 def coverage_rows(P, xs, ys, with_d: bool = False):
-    """:func:`coverage` for each row of P (k, ≥5) at once: (k, N) (and the signed distances)."""
+    """:func:`coverage` for each row of P (k, ≥5) at once: (k, N) (and the signed distances:
+    ``d = (ρ − 1) / |∇ρ|``, ρ the pixel's elliptical radius, so ``clip(½ − d, 0, 1)``; the
+    loop is :func:`benchmark.detect._kernels.coverage`)."""
     P = np.asarray(P, dtype=float)
-    col = lambda f: np.array([f(q) for q in P])[:, None]      # noqa: E731 (scalars as in coverage)
-    u0, v0 = P[:, 0:1], P[:, 1:2]
+    col = lambda f: np.array([f(q) for q in P])      # noqa: E731 (Python's math, row by row)
     a, b = col(lambda q: math.exp(q[2])), col(lambda q: math.exp(q[3]))
     c, s = col(lambda q: math.cos(q[4])), col(lambda q: math.sin(q[4]))
-    dx, dy = xs[None, :] - u0, ys[None, :] - v0
-    xr = c * dx + s * dy
-    yr = -s * dx + c * dy
-    qa, qb = xr / a, yr / b
-    rho = np.sqrt(qa * qa + qb * qb) + 1e-12
-    grad = np.sqrt((xr / (a * a)) ** 2 + (yr / (b * b)) ** 2) / rho + 1e-12
-    d = (rho - 1.0) / grad
-    cov = np.clip(0.5 - d, 0.0, 1.0)
-    return (cov, d) if with_d else cov
+    xs, ys = np.broadcast_arrays(np.asarray(xs, dtype=float), np.asarray(ys, dtype=float))
+    cov, d = _k.coverage(np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]), a, b, c, s,
+                         np.ascontiguousarray(xs).ravel(), np.ascontiguousarray(ys).ravel())
+    shape = (len(P),) + xs.shape          # (pixels given as an image: its shape)
+    return (cov.reshape(shape), d.reshape(shape)) if with_d else cov.reshape(shape)
 
 
 class _DiskModel:
@@ -102,9 +100,9 @@ class _DiskModel:
             self.sv = np.bincount(line, weights=self.v_unsat, minlength=n_lines)
         self.last = {}                 # the coverage of the last single evaluation (for jac)
 
-    def _gains(self, P, cu, idx, num, den):
-        """Each line's gain (k, n_lines) and, with ``offsets``, base (else None)."""
-        k, n_lines = len(P), self.n_lines
+    def _gains(self, P, num, den, sc):
+        """Each line's gain (k, n_lines) and, with ``offsets``, base (else None), from the sums
+        of :func:`~benchmark.detect._kernels.line_sums`."""
         G = np.array([math.exp(q[5]) for q in P])[:, None] if self.has_sat else None
         if not self.offsets:
             g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
@@ -113,7 +111,6 @@ class _DiskModel:
             return np.maximum(g, 0.0), None
         # per line, least squares of v ≈ g·c + b over its unsaturated pixels
         n1, sv = self.n1, self.sv
-        sc = np.bincount(idx.ravel(), weights=cu.ravel(), minlength=k * n_lines).reshape(k, n_lines)
         det = n1 * den - sc * sc
         well = det > 1e-9 * np.maximum(n1 * den, 1e-30)
         g = np.where(well, (n1 * num - sc * sv) / np.where(well, det, 1.0), 0.0)
@@ -127,19 +124,12 @@ class _DiskModel:
         """Residuals of k parameter vectors (rows of P) given their coverages: (k, n_pix + 1),
         each row equal to what one vector alone gives (the same elementwise operations, the same
         sums)."""
-        k, n_lines, line, n_pix = len(P), self.n_lines, self.line, self.n_pix
-        cu = np.where(self.unsat, cov, 0.0) if self.any_sat else cov
-        idx = line[None, :] + n_lines * np.arange(k)[:, None] if k > 1 else line
-        num = np.bincount(idx.ravel(), weights=(self.v_unsat * cov).ravel(), minlength=k * n_lines)
-        den = np.bincount(idx.ravel(), weights=(cu * cov).ravel(), minlength=k * n_lines)
-        num, den = num.reshape(k, n_lines), den.reshape(k, n_lines)
-        g, b = self._gains(P, cu, idx, num, den)
-        pred = g[:, line] * cov if b is None else g[:, line] * cov + b[:, line]
-        out = np.empty((k, n_pix + 1))
-        if self.any_sat:
-            out[:, :n_pix] = np.where(self.unsat, self.v - pred, np.minimum(pred - self.satl, 0.0))
-        else:
-            np.subtract(self.v, pred, out=out[:, :n_pix])
+        n_pix = self.n_pix
+        cov = np.ascontiguousarray(cov)
+        g, b = self._gains(P, *_k.line_sums(cov, self.line, self.n_lines, self.v_unsat, self.unsat))
+        out = np.empty((len(P), n_pix + 1))
+        _k.pixel_residuals(cov, g, g if b is None else b, b is not None, self.line, self.v,
+                           self.unsat, self.satl, out)
         # a weak prior for nearly degenerate blobs: the axis ratio of a fronto-parallel disk (fy/fx)
         for j, q in enumerate(P):
             want = self.log_aspect if abs(math.cos(q[4])) >= abs(math.sin(q[4])) else -self.log_aspect
@@ -149,9 +139,10 @@ class _DiskModel:
     def resid(self, p):
         P = np.asarray(p, dtype=float)[None, :]
         cov, d = coverage_rows(P, self.xs, self.ys, with_d=True)
+        r = self.residuals(P, cov)[0]
         self.last.clear()
-        self.last[P.tobytes()] = (cov, d)
-        return self.residuals(P, cov)[0]
+        self.last[P.tobytes()] = (cov, d, r.copy())
+        return r
 
     def jac(self, p):
         # forward differences with the steps of scipy's '2-point' scheme at diff_step=1e-4, all
@@ -166,22 +157,30 @@ class _DiskModel:
         # outside keep their coverage (exactly 1 or 0), and only a band around the edge needs
         # the model evaluated again; the rest is the base point's (the same numbers as the full
         # evaluation, at a fraction of its cost).
+        # (least squares asks for the Jacobian where it has just had the residuals: those are
+        # the base point's row, kept from then)
         hit = self.last.get(P[:1].tobytes())
-        cov0, d0 = hit if hit is not None else coverage_rows(P[:1], self.xs, self.ys, with_d=True)
+        if hit is None:
+            (cov0, d0), R0 = coverage_rows(P[:1], self.xs, self.ys, with_d=True), None
+        else:
+            cov0, d0, R0 = hit
+        first = 0 if R0 is None else 1         # the first row to evaluate
         reach = math.hypot(self.w, self.h_img) + math.hypot(p[0], p[1])
         shift = (abs(h[0]) + abs(h[1]) + reach * (abs(math.expm1(h[2])) + abs(math.expm1(h[3]))
                                                   + abs(h[4])))
         band = np.abs(d0[0]) < 1.5 + 4.0 * shift
         nb = int(band.sum())
         if nb > 0.7 * self.n_pix or not np.all(np.isfinite(d0)):
-            R = self.residuals(P, coverage_rows(P, self.xs, self.ys))
+            R = self.residuals(P[first:], coverage_rows(P[first:], self.xs, self.ys))
         else:
             bi = np.nonzero(band)[0]
-            cov = np.repeat(cov0, len(P), axis=0)
-            cov[1:, bi] = coverage_rows(P[1:], self.xs[bi], self.ys[bi])
-            R = self.residuals(P, cov)
+            cov = np.repeat(cov0, len(P) - first, axis=0)
+            cov[1 - first:, bi] = coverage_rows(P[1:], self.xs[bi], self.ys[bi])
+            R = self.residuals(P[first:], cov)
+        if R0 is None:
+            R0, R = R[0], R[1:]
         dx = (p + h) - p
-        return ((R[1:] - R[0]) / dx[:, None]).T
+        return ((R - R0) / dx[:, None]).T
 
 
 def _solve(model: _DiskModel, init: tuple, batched: bool, tol: float):
@@ -246,8 +245,15 @@ def fit_disk(I: np.ndarray, sat: np.ndarray, sat_level: float, axis: int, init: 
 # ------------------------------------------------------------------------ shapes around the fit
 def filled_hull(mask: np.ndarray) -> np.ndarray:
     """(uint8) the mask's convex hull, filled (stripes leave gaps inside a blob)."""
+    # the hull of each line's two end pixels is the hull of them all (every vertex is one), at a
+    # tenth of the cost for a big blob: the same vertices, in the same order
+    m = mask.astype(bool)
+    rows = np.flatnonzero(m.any(axis=1))
+    left = m[rows].argmax(axis=1)
+    right = m.shape[1] - 1 - m[rows, ::-1].argmax(axis=1)
+    ends = np.stack([np.stack([left, rows], 1), np.stack([right, rows], 1)], 1).astype(np.int32)
     filled = np.zeros(mask.shape, np.uint8)
-    cv2.fillConvexPoly(filled, cv2.convexHull(cv2.findNonZero(mask.astype(np.uint8))), 1)
+    cv2.fillConvexPoly(filled, cv2.convexHull(ends.reshape(-1, 1, 2)), 1)
     return filled
 
 
@@ -370,9 +376,7 @@ def _project_out_lines(model: _DiskModel, p: np.ndarray, cov: np.ndarray, W: np.
     unsat, line, n_lines = model.unsat, model.line, model.n_lines
     W = np.where(unsat[:, None], W, 0.0)
     cu = np.where(unsat, cov, 0.0)
-    g, _ = model._gains(p[None, :], cu[None, :], line, *[
-        np.bincount(line, weights=x, minlength=n_lines)[None, :]
-        for x in (model.v_unsat * cov, cu * cov)])
+    g, _ = model._gains(p[None, :], *_k.line_sums(cov[None, :], line, n_lines, model.v_unsat, unsat))
     free = (g[0] > 0) & ~(model.sat_line if model.has_sat else np.zeros(n_lines, bool))
     bases = [cu, unsat.astype(float)] if model.offsets else [cu]
     X = np.stack(bases, axis=-1)                                       # (n_pix, m)
