@@ -31,27 +31,34 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
    covariance to first order is ``cov_lin = G diag(var) Gᵀ`` — exactly, with no sampling error —
    and the noise-free centroid is the mean to first order.  (tests: for a fifth of the sensor's
    noise the detector's centroid moves by G ε to 1 %.)
-2. **The rest, by exposures** (:func:`control_stats`).  At the sensor's real noise the detector is
+2. **The rest, by exposures** (:func:`control_pool`).  At the sensor's real noise the detector is
    not quite linear (a pixel crossing the threshold changes the blob's box, hence the pixels it
-   fits): the model alone comes out some 7 % low in σ on ci-small (up to 25 % on a blob).  So
-   :data:`CONTROL_EXPOSURES` exposures are detected as before and each compared with the model's
-   prediction G ε_k for the same pixels: ``cov = cov_lin + cov(centroids) − cov(predictions)`` and
-   the bias from the mean of ``centroid − prediction``.  That is an unbiased estimate of the
-   detector's full covariance (the prediction is a control variate of known covariance) whose
-   error is that of the nonlinear part alone.  On ci-small (pose 0, 13 blobs, against 200 plain
-   exposures, whose own error is 5 %) 8 exposures measure σ to about 4 % per blob, as well as
-   some 150 plain exposures would (tests/test_centroid_noise.py).
+   fits): the model alone comes out some 7 % low in σ on ci-small (up to 25 % on a blob).  So a
+   few exposures are detected as before and each compared with the model's prediction G ε_k for
+   the same pixels: ``cov = cov_lin + Δ``, Δ = cov(centroids) − cov(predictions), and the bias
+   from the mean of ``centroid − prediction``.  That is an unbiased estimate of the detector's
+   full covariance (the prediction is a control variate of known covariance) whose error is that
+   of the nonlinear part alone.  Δ and the bias's offset from the noise-free centroid are pooled
+   per LED over its pose's frames (the same LED seen from the same place; the frames differ in
+   the stripes' phase and which neighbours are lit), and each LED gets :data:`CONTROL_DOF`
+   degrees of freedom over the pose (:func:`control_counts`: 1 + ceil(7 / n) exposures in each
+   of the n frames it is lit in; every window is still exposed, so that the peak is the
+   frame's, but only those LEDs detected).  On ci-small (pose 0's first frame, 4 blobs, against
+   200 plain exposures, whose own error is 5 %) σ comes out 0.99 ± 0.03 of the plain σ, 7 % rms
+   over the blobs' axes, as with 8 exposures in each frame before the pooling
+   (tests/test_centroid_noise.py).  The frame's levels (background, noise, peak, stripe axis)
+   come from :func:`benchmark.detect.frame_levels`: what a whole detection sets, without its fits.
 
-   Cost (``python -m benchmarks noise``, this machine, shared): the render per pose goes from
-   12.5 s to 15.9 s on ci-small (1.27×; 200 plain exposures: 4.4×) and from 24.5 s to 36.8 s on
-   paper-sim (1.50×; 200 plain exposures: some 17×, from 20 of them at 2.6×).  What remains is
-   the 8 exposures' detection, half of it the disk fits' LM.
+   Cost: see ``python -m benchmarks noise`` (what remains is the exposures' disk fits' LM, and
+   the noise-free detection of each window with its gradient).
 
-An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive: such
-a frame is measured over :data:`ISP_EXPOSURES` plain exposures, each LED's covariance pooled over
-the frames of its pose (:func:`pool_pose`; paper-exp-realistic and the other photo scenes).  200
-plain exposures per frame cost 41× paper-exp-realistic's render; 16 pooled cost about 3.6×.
-``OCCBENCH_CENTROID_EXPOSURES`` sets the number of exposures of either method (the dataset's
+An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive, and
+a panel's line centroid (``shape_model == 'any'``) is not the disk fit whose gradient the model
+has: such a frame is measured over :data:`ISP_EXPOSURES` plain exposures, each LED's covariance
+pooled over the frames of its pose (:func:`pool_pose`; paper-exp-realistic and the other photo
+scenes, office-panels), with the detector settings of the scene's evaluation
+(:func:`benchmark.pipeline.detect_params`).  ``OCCBENCH_CENTROID_EXPOSURES`` sets the number of
+exposures per frame of either method (the dataset's
 manifest records it in ``meta.centroid_noise``, with a hash of this code: the table is its own
 product, so that a dataset rendered before it existed, or by other code of it, is completed by a
 rerun of ``occbench render`` without its images being rendered afresh).
@@ -83,8 +90,9 @@ EXPOSURES = 200
 #: ... per frame of a photo pipeline, pooled per LED over its pose's frames (:func:`pool_pose`):
 #: 200 per frame cost 41x paper-exp-realistic's render (``python -m benchmarks noise``)
 ISP_EXPOSURES = 16
-#: exposures beside the first-order model (:func:`control_stats`): σ to about 4 % (module docstring)
-CONTROL_EXPOSURES = 8
+#: degrees of freedom, per LED and pose, of the exposures beside the first-order model
+#: (:func:`control_counts`, :func:`control_pool`): σ to about 4 % (module docstring)
+CONTROL_DOF = 7
 ENV = "OCCBENCH_CENTROID_EXPOSURES"
 #: a blob detected in fewer of the exposures than this fraction has no statistics (NaN)
 MIN_DETECTED = 0.5
@@ -148,6 +156,7 @@ class FrameNoise:
     """Detects one frame's LEDs in windows of its exposures, as its whole frame is detected."""
 
     def __init__(self, scene: Scene, sensor, pose: Pose, active: Sequence[int], image: np.ndarray):
+        from .pipeline import detect_params
         from .sensor import photometric_calibration
         self.scene, self.sensor, self.pose = scene, sensor, pose
         self.camera = Camera.from_spec(scene.camera, scene.render.scale)
@@ -163,15 +172,15 @@ class FrameNoise:
         photometric = photometric_calibration(scene.camera, scene.render.scale)
         self.kw = dict(black_level=float(photometric["black_level_dn"]),
                        saturation_dn=photometric["saturation_dn"], mode="oracle",
-                       row_time_s=cam.row_time_s, modulation=scene.leds.modulation)
+                       row_time_s=cam.row_time_s, modulation=scene.leds.modulation,
+                       params=detect_params(scene))
         self.boxes = windows(cam, pose, leds, self.ids, spec)
         self.levels = self._frame_levels(image) if self.ids else {}
 
     def _frame_levels(self, image: np.ndarray) -> dict:
         """The whole frame's background, noise, stripe axis, and its peak outside the windows."""
-        from .detect import detect
-        lv: dict = {}
-        detect(image, self.camera, self.leds, expected=self.expected, levels_out=lv, **self.kw)
+        from .detect import frame_levels
+        lv = frame_levels(image, self.camera, self.leds, **self.kw)
         if "axis" not in lv:       # (no blob at all: the readout's axis, as stripes would have it)
             lv["axis"] = 0 if self.spec.readout == "rows" else 1
         rest = np.array(image, copy=True)
@@ -217,24 +226,28 @@ class FrameNoise:
             self.lin[j] = (dn[cy:cy + h, cx:cx + w], G, (slice(cy, cy + h), slice(cx, cx + w)))
         return cov, mean
 
-    def predicted(self, crops: Sequence[np.ndarray]) -> np.ndarray:
+    def predicted(self, crops: Sequence[np.ndarray], sel: Sequence[int] | None = None) -> np.ndarray:
         """(n_leds, 2) the centroid shifts that the first-order model (:meth:`linear`, called
-        first) predicts for an exposure's windows: G · (pixels − their mean); NaN where none."""
+        first) predicts for an exposure's windows: G · (pixels − their mean); NaN where none, or
+        not in ``sel`` (indices of ``self.ids``; default all)."""
         out = np.full((len(self.ids), 2), np.nan)
-        for j, (lin, c) in enumerate(zip(self.lin, crops)):
-            if lin is not None:
-                m, G, box = lin
-                out[j] = np.einsum("aij,ij->a", G, c[box].astype(np.float64) - m)
+        for j in range(len(self.ids)) if sel is None else sel:
+            if self.lin[j] is not None:
+                m, G, box = self.lin[j]
+                out[j] = np.einsum("aij,ij->a", G, crops[j][box].astype(np.float64) - m)
         return out
 
-    def centroids(self, crops: Sequence[np.ndarray]) -> np.ndarray:
-        """(n_leds, 2) centroids (frame pixels) of each LED in its window; NaN where not found."""
+    def centroids(self, crops: Sequence[np.ndarray], sel: Sequence[int] | None = None) -> np.ndarray:
+        """(n_leds, 2) centroids (frame pixels) of each LED in its window; NaN where not found,
+        or not in ``sel`` (indices of ``self.ids``; default all: every window still sets the
+        peak, as in the whole frame)."""
         from .detect import detect
         lv = dict(self.levels)
         if self.spec.output != "jpeg":            # (a photo maps its own background)
             lv["peak"] = max(lv["outside_peak"], _gray_peak(crops, self.kw["black_level"]))
         out = np.full((len(self.ids), 2), np.nan)
-        for j, (lid, (y0, _, x0, _), c) in enumerate(zip(self.ids, self.boxes, crops)):
+        for j in range(len(self.ids)) if sel is None else sel:
+            lid, (y0, _, x0, _), c = self.ids[j], self.boxes[j], crops[j]
             exp = {k: (u - x0, v - y0) for k, (u, v) in self.expected.items()}
             d = detect(c, self.camera, self.leds, expected=exp, levels=lv, **self.kw)
             hit = np.flatnonzero(d.led_id == lid)
@@ -243,60 +256,72 @@ class FrameNoise:
         return out
 
 
-def linearised(spec) -> bool:
+def linearised(spec, params=None) -> bool:
     """Whether a frame's noise is measured with the first-order model as a control variate
-    (:func:`control_stats`): where the pixels' noise is independent and additive, a raw frame.
-    An ISP (Bayer, a tone curve, JPEG) mixes and bends it: there the exposures alone measure it."""
+    (:func:`control_pool`): where the pixels' noise is independent and additive (a raw frame) and
+    the detector's gradient is its centroid's (``detect(gradients=...)``: the disk fit's).  An ISP
+    (Bayer, a tone curve, JPEG) mixes and bends the noise, and a panel's centre is its line
+    centroid (``params.shape_model == 'any'``, :mod:`benchmark.detect.shapes`), not the disk
+    fit's, and no smooth function of the pixels at the noise's scale (a pixel crossing its line's
+    plateau level moves the line's gain by a step): there the exposures alone measure it,
+    pooled over the pose (:func:`pool_pose`)."""
     from .sensor import needs_isp
-    return not needs_isp(spec)
+    return not needs_isp(spec) and (params is None or params.shape_model == "disk")
+
+
+def control_counts(frames) -> dict[int, int]:
+    """Exposures per frame for each LED id lit in ``frames`` (one pose's): ``1 + ceil(CONTROL_DOF /
+    n)`` for an LED lit in n of them, so that the nonlinear part that the exposures measure has at
+    least :data:`CONTROL_DOF` degrees of freedom pooled over the pose (:func:`control_pool`)."""
+    from collections import Counter
+    lit = Counter(int(i) for fr in frames for i in fr.active)
+    return {i: 1 + math.ceil(CONTROL_DOF / n) for i, n in lit.items()}
 
 
 def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndarray, data: bytes,
-                  exposures: int | None = None) -> list[dict]:
-    """The rows of ``truth/centroid_noise.csv`` for one frame (a ``pipeline.FramePlan``):
-    ``radiance`` is its composed radiance, ``dn`` the sensor's output and ``data`` the image file
-    written (the detector's frame levels come from the image as a reader decodes it).
-    ``exposures``: that many exposures (default :func:`exposure_count`, else
-    :data:`CONTROL_EXPOSURES` beside the first-order model where :func:`linearised`, else
-    :data:`ISP_EXPOSURES` alone, pooled over the pose by :func:`pool_pose`)."""
+                  exposures: int | None = None, pose_frames: Sequence | None = None) -> list[dict]:
+    """The rows of ``truth/centroid_noise.csv`` for one frame (a ``pipeline.FramePlan``), before
+    its pose's pooling (:func:`pose_rows`): ``radiance`` is its composed radiance, ``dn`` the
+    sensor's output and ``data`` the image file written (the detector's frame levels come from
+    the image as a reader decodes it).  ``exposures``: that many exposures of every LED (default
+    :func:`exposure_count`; else, where :func:`linearised`, :func:`control_counts` over
+    ``pose_frames``, the frames of its pose (default: this one alone), beside the first-order
+    model; else :data:`ISP_EXPOSURES` alone)."""
+    from .pipeline import detect_params
     from .sensor import decode
-    linear = linearised(scene.camera.sensor)
+    linear = linearised(scene.camera.sensor, detect_params(scene))
     K = exposure_count() if exposures is None else int(exposures)
-    K = K if K is not None else CONTROL_EXPOSURES if linear else ISP_EXPOSURES
     image = dn if dn.ndim == 2 and scene.camera.sensor.output != "jpeg" else decode(data)
     fn = FrameNoise(scene, sensor, frame.pose, frame.active, image)
     centres = [fn.expected[i] for i in fn.ids]
+    if K is None:
+        per = control_counts(pose_frames or [frame]) if linear else {}
+        counts = np.array([per.get(i, ISP_EXPOSURES) for i in fn.ids], dtype=int)
+    else:
+        counts = np.full(len(fn.ids), K, dtype=int)
     if linear:
         cov, mean = fn.linear(radiance) if fn.ids else (np.zeros((0, 2, 2)), np.zeros((0, 2)))
-    samples = np.full((K, len(fn.ids), 2), np.nan)
-    pred = np.full((K, len(fn.ids), 2), np.nan)
-    for k in range(K if fn.ids else 0):
+    Kf = int(counts.max(initial=0))
+    samples, pred = np.full((Kf, len(fn.ids), 2), np.nan), np.full((Kf, len(fn.ids), 2), np.nan)
+    for k in range(Kf):
         g = rng(scene.seed, "centroid_noise", frame.frame_id, k)
-        crops = fn.exposure(radiance, g)
-        samples[k] = fn.centroids(crops)
+        crops = fn.exposure(radiance, g)           # (every window: the peak is the frame's)
+        sel = np.flatnonzero(k < counts)           # (the LEDs that still want exposures)
+        samples[k] = fn.centroids(crops, sel)
         if linear:
-            pred[k] = fn.predicted(crops)
-    if linear:
-        return control_rows(frame.frame_id, fn.active, fn.ids, centres, cov, mean, samples, pred)
-    return rows(frame.frame_id, fn.active, fn.ids, centres, samples)
+            pred[k] = fn.predicted(crops, sel)
+    if not linear:         # (marked: pooled over the pose by pose_rows)
+        return [{**r, "_plain": True} for r in rows(frame.frame_id, fn.active, fn.ids, centres, samples)]
+    cvs = {lid: dict(cov=cov[j], c0=mean[j], xy=samples[:counts[j], j], pred=pred[:counts[j], j],
+                     centre=centres[j]) for j, lid in enumerate(fn.ids)}
+    return [{"frame_id": int(frame.frame_id), "led_id": int(i), **_NAN_ROW,
+             **({"_cv": cvs[int(i)]} if int(i) in cvs else {})} for i in fn.active]
 
 
 def rows(frame_id: int, active: Sequence[int], ids: Sequence[int], centres: Sequence[tuple[float, float]],
          samples: np.ndarray) -> list[dict]:
     """Per active LED: the statistics of its (K, 2) centroid samples (NaN rows for the others)."""
     stats = {lid: blob_stats(samples[:, j], c) for j, (lid, c) in enumerate(zip(ids, centres))}
-    nan = dict(sigma_u_px=np.nan, sigma_v_px=np.nan, rho=np.nan, bias_u_px=np.nan, bias_v_px=np.nan,
-               n_exposures=0)
-    return [{"frame_id": int(frame_id), "led_id": int(i), **stats.get(int(i), nan)} for i in active]
-
-
-def control_rows(frame_id: int, active: Sequence[int], ids: Sequence[int],
-                 centres: Sequence[tuple[float, float]], cov: np.ndarray, mean: np.ndarray,
-                 samples: np.ndarray, pred: np.ndarray) -> list[dict]:
-    """Per active LED: its centroid covariance and bias from the first-order model and a few
-    exposures (:func:`control_stats`; NaN rows for the LEDs not visible or not found)."""
-    stats = {lid: control_stats(S, m, samples[:, j], pred[:, j], c)
-             for j, (lid, c, S, m) in enumerate(zip(ids, centres, cov, mean))}
     return [{"frame_id": int(frame_id), "led_id": int(i), **stats.get(int(i), _NAN_ROW)} for i in active]
 
 
@@ -304,32 +329,74 @@ _NAN_ROW = dict(sigma_u_px=np.nan, sigma_v_px=np.nan, rho=np.nan, bias_u_px=np.n
                 n_exposures=0)
 
 
+def control_pool(cvs: Sequence[dict]) -> list[dict]:
+    """One LED's centroid covariance and bias in each of its pose's frames, the first-order model
+    as a control variate, its nonlinear part pooled over the frames.
+
+    Each ``cv`` (a frame): ``cov`` = G diag(var) Gᵀ, the exact covariance of the model's
+    prediction G ε of an exposure's centroid shift; ``c0`` the noise-free window's centroid;
+    ``xy`` (K, 2) the detector's centroids of K exposures and ``pred`` (K, 2) the predictions
+    G ε_k of the same exposures; ``centre`` the projected centre.  The frame's covariance is
+    ``cov + Δ``, Δ = cov(xy) − cov(pred) (sample covariances of the same draws), pooled over the
+    frames as Σ (n_f − 1) Δ_f / Σ (n_f − 1): unbiased where Δ is the same in every frame, and its
+    error is that of the detector's nonlinear part alone (a pixel crossing the threshold changes
+    the blob's box, so the pixels fitted), a small part: a far smaller error than the same
+    exposures' plain sample covariance (tests/test_centroid_noise.py; the module docstring).  The
+    frames of a pose see the LED from the same place through the same lens; they differ in the
+    stripes' phase and in which neighbours glow beside it.  The bias: ``c0`` plus the pooled
+    mean of ``xy − pred − c0``, minus the projected centre.  A frame that detected the LED in
+    fewer than 2 or :data:`MIN_DETECTED` of its exposures, or an LED with fewer than 2 degrees
+    of freedom over the pose: NaN rows."""
+    acc, dof, offs, good = np.zeros((2, 2)), 0, [], []
+    for cv in cvs:
+        x, p = cv["xy"], cv["pred"]
+        ok = np.isfinite(x).all(axis=1) & np.isfinite(p).all(axis=1)
+        n = int(ok.sum())
+        good.append(n >= max(2, MIN_DETECTED * len(x)) and bool(np.all(np.isfinite(cv["cov"])))
+                    and bool(np.all(np.isfinite(cv["c0"]))))
+        if good[-1]:
+            acc += (n - 1) * (np.cov(x[ok].T, ddof=1) - np.cov(p[ok].T, ddof=1))
+            dof += n - 1
+            offs.append(x[ok] - p[ok] - cv["c0"])
+    off = np.concatenate(offs).mean(axis=0) if offs else np.full(2, np.nan)
+    out = []
+    for cv, g in zip(cvs, good):
+        n = int((np.isfinite(cv["xy"]).all(axis=1) & np.isfinite(cv["pred"]).all(axis=1)).sum())
+        if not g or dof < 2:
+            out.append({**_NAN_ROW, "n_exposures": n})
+            continue
+        S = cv["cov"] + acc / dof
+        w, V = np.linalg.eigh(0.5 * (S + S.T))          # (a draw can leave it just off positive)
+        S = (V * np.maximum(w, 0.0)) @ V.T
+        su, sv = math.sqrt(S[0, 0]), math.sqrt(S[1, 1])
+        m = cv["c0"] + off
+        out.append(dict(sigma_u_px=su, sigma_v_px=sv, rho=float(S[0, 1] / (su * sv)) if su > 0 and sv > 0 else 0.0,
+                        bias_u_px=float(m[0] - cv["centre"][0]), bias_v_px=float(m[1] - cv["centre"][1]),
+                        n_exposures=n))
+    return out
+
+
 def control_stats(cov_lin: np.ndarray, c0: np.ndarray, xy: np.ndarray, pred: np.ndarray,
                   centre: tuple[float, float]) -> dict:
-    """A blob's centroid covariance and bias with the first-order model as a control variate.
+    """:func:`control_pool` of one frame alone."""
+    return control_pool([dict(cov=cov_lin, c0=c0, xy=xy, pred=pred, centre=centre)])[0]
 
-    ``cov_lin`` = G diag(var) Gᵀ is the exact covariance of the model's prediction G ε of an
-    exposure's centroid shift; ``xy`` (K, 2) the detector's centroids of K exposures and ``pred``
-    (K, 2) the predictions G ε_k of the same exposures.  The covariance is
-    ``cov_lin + cov(xy) − cov(pred)`` (sample covariances of the same draws): unbiased, and its
-    error is that of the difference alone, the part of the detector's response that is not
-    linear (a pixel crossing the threshold changes the blob's box, so the pixels fitted), which
-    is a small part: a far smaller error than the same exposures' plain sample covariance
-    (tests/test_centroid_noise.py, and the module docstring).  The bias: the mean of
-    ``xy − pred`` minus the projected centre.  Too few detections: a NaN row."""
-    ok = np.isfinite(xy).all(axis=1) & np.isfinite(pred).all(axis=1)
-    n = int(ok.sum())
-    if n < max(3, MIN_DETECTED * len(xy)) or not (np.all(np.isfinite(cov_lin)) and np.all(np.isfinite(c0))):
-        return {**_NAN_ROW, "n_exposures": n}
-    x, p = xy[ok], pred[ok]
-    S = cov_lin + np.cov(x.T, ddof=1) - np.cov(p.T, ddof=1)
-    w, V = np.linalg.eigh(0.5 * (S + S.T))          # (a draw can leave it just off positive)
-    S = (V * np.maximum(w, 0.0)) @ V.T
-    su, sv = math.sqrt(S[0, 0]), math.sqrt(S[1, 1])
-    rho = S[0, 1] / (su * sv) if su > 0 and sv > 0 else 0.0
-    m = (x - p).mean(axis=0)
-    return dict(sigma_u_px=su, sigma_v_px=sv, rho=float(rho), bias_u_px=float(m[0] - centre[0]),
-                bias_v_px=float(m[1] - centre[1]), n_exposures=n)
+
+def pose_rows(rows_: list[dict]) -> list[dict]:
+    """A pose's rows (:func:`measure_frame`'s) as its part stores them: the control variates
+    pooled per LED over the pose's frames (:func:`control_pool`); plain exposures' covariances
+    pooled so (:func:`pool_pose`)."""
+    by_led: dict[int, list[int]] = {}
+    for k, r in enumerate(rows_):
+        if "_cv" in r:
+            by_led.setdefault(int(r["led_id"]), []).append(k)
+    out = [{c: r[c] for c in COLUMNS} for r in rows_]
+    for ks in by_led.values():
+        for k, st in zip(ks, control_pool([rows_[k]["_cv"] for k in ks])):
+            out[k].update(st)
+    if any(r.get("_plain") for r in rows_):
+        out = pool_pose(out)
+    return out
 
 
 def blob_stats(xy: np.ndarray, centre: tuple[float, float]) -> dict:
@@ -380,13 +447,11 @@ def part_bytes(rows_: list[dict]) -> bytes:
     return csv_bytes(pd.DataFrame(rows_, columns=COLUMNS))
 
 
-def pose_part(pose_id: int, rows_: list[dict], spec=None) -> dict[str, bytes]:
-    """The work file of one pose's rows, as a render task returns it ({name: bytes}): the one
-    place that names and encodes a pose's part.  ``spec``: the sensor's spec; a photo pipeline's
-    covariances are pooled over the pose first (:func:`pool_pose`)."""
-    if spec is not None and not linearised(spec):
-        rows_ = pool_pose(rows_)
-    return {part_name(pose_id): part_bytes(rows_)}
+def pose_part(pose_id: int, rows_: list[dict]) -> dict[str, bytes]:
+    """The work file of one pose's rows (:func:`measure_frame`'s), as a render task returns it
+    ({name: bytes}): the one place that names and encodes a pose's part, its rows pooled over the
+    pose first (:func:`pose_rows`)."""
+    return {part_name(pose_id): part_bytes(pose_rows(rows_))}
 
 
 # ------------------------------------------------------------------------ the dataset's table

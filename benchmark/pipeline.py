@@ -213,7 +213,8 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
         t2 = time.perf_counter()
         data = encode(dn, scene.camera.sensor)
         t3 = time.perf_counter()
-        noise = centroid_noise.measure_frame(scene, sensor, fr, radiance, dn, data) if measure else []
+        noise = centroid_noise.measure_frame(scene, sensor, fr, radiance, dn, data,
+                                              pose_frames=frames) if measure else []
         render_times.add(compose_s=t1 - t0, noise_s=t2 - t1, encode_s=t3 - t2,
                          centroid_noise_s=time.perf_counter() - t3)
         return data, noise
@@ -228,8 +229,7 @@ def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
             done = list(pool.map(frame, frames))
     out = {fr.image: data for fr, (data, _) in zip(frames, done)}
     if measure:
-        out.update(centroid_noise.pose_part(pose.pose_id, [r for _, rows in done for r in rows],
-                                            scene.camera.sensor))
+        out.update(centroid_noise.pose_part(pose.pose_id, [r for _, rows in done for r in rows]))
     if keep_layers:
         base = f"layers/pose_{pose.pose_id:04d}"
         out[f"{base}/ambient.exr"] = exr_bytes(layers.ambient)

@@ -6,7 +6,8 @@ For each scene, the first ``--poses`` poses are rendered as ``occbench render`` 
 (:func:`benchmark.pipeline.render_pose_frames`: the pose's layers, then each frame composed,
 exposed and encoded) without the noise table and with it, alternately, in one process (the first
 pose once beforehand, so that neither pays for the renderer's start).  Printed: seconds per pose
-both ways and the ratio.  ``--plain K`` adds a third row: K plain exposures per frame, no
+both ways and the ratio, wall and CPU (all the process's threads: the fairer figure on a shared
+machine).  ``--plain K`` adds a third row: K plain exposures per frame, no
 first-order model (what the table cost before: K = 200).
 """
 from __future__ import annotations
@@ -19,7 +20,9 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-def _timed(scene, frames, by_pose, pids, measure: bool, env: str | None) -> float:
+def _timed(scene, frames, by_pose, pids, measure: bool, env: str | None) -> tuple[float, float]:
+    """(wall, CPU) seconds per pose (CPU: all the process's threads; the fairer figure on a
+    shared machine)."""
     from benchmark import pipeline as P
     old = os.environ.get("OCCBENCH_CENTROID_EXPOSURES")
     if env is None:
@@ -27,10 +30,10 @@ def _timed(scene, frames, by_pose, pids, measure: bool, env: str | None) -> floa
     else:
         os.environ["OCCBENCH_CENTROID_EXPOSURES"] = env
     try:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         for pid in pids:
             P.render_pose_frames(scene, by_pose[pid][0].pose, by_pose[pid], measure=measure)
-        return (time.perf_counter() - t) / len(pids)
+        return (time.perf_counter() - t) / len(pids), (time.process_time() - c) / len(pids)
     finally:
         if old is None:
             os.environ.pop("OCCBENCH_CENTROID_EXPOSURES", None)
@@ -47,12 +50,17 @@ def plain_exposures(K: int):
     @contextmanager
     def ctx():
         keep = cn.linearised
-        cn.linearised = lambda spec: False
+        cn.linearised = lambda spec, *a: False
         try:
             yield str(K)
         finally:
             cn.linearised = keep
     return ctx()
+
+
+def _row(name: str, n: int, off: tuple, on: tuple, how: str) -> None:
+    print(f"{name:20s} {n:5d} {off[0]:17.2f} {on[0]:14.2f} {on[0] / off[0]:6.2f} {off[1]:14.2f} "
+          f"{on[1]:11.2f} {on[1] / off[1]:6.2f}  {how}")
 
 
 def main(argv=None) -> int:
@@ -64,7 +72,8 @@ def main(argv=None) -> int:
     ap.add_argument("--poses", type=int, default=2)
     ap.add_argument("--plain", type=int, default=0, help="also K plain exposures per frame (0: no)")
     a = ap.parse_args(argv)
-    print(f"{'scene':12s} {'poses':>5s} {'without (s/pose)':>17s} {'with (s/pose)':>14s} {'ratio':>6s}  how")
+    print(f"{'scene':20s} {'poses':>5s} {'without (s/pose)':>17s} {'with (s/pose)':>14s} {'ratio':>6s} "
+          f"{'CPU-s without':>14s} {'CPU-s with':>11s} {'ratio':>6s}  how")
     for name in a.scenes:
         scene = load_scene(name if name.endswith(".yaml") else f"scenes/{name}.yaml")
         frames = P.plan(scene)
@@ -75,14 +84,12 @@ def main(argv=None) -> int:
         _timed(scene, frames, by_pose, pids[:1], False, None)          # the renderer warm
         off = _timed(scene, frames, by_pose, pids, False, None)
         on = _timed(scene, frames, by_pose, pids, True, None)
-        off = min(off, _timed(scene, frames, by_pose, pids, False, None))
-        print(f"{scene.name:12s} {len(pids):5d} {off:17.2f} {on:14.2f} {on / off:6.2f}  first-order model "
-              "+ default exposures")
+        off = tuple(map(min, off, _timed(scene, frames, by_pose, pids, False, None)))
+        _row(scene.name, len(pids), off, on, "default method")
         if a.plain:
             with plain_exposures(a.plain) as k:
                 plain = _timed(scene, frames, by_pose, pids, True, k)
-            print(f"{scene.name:12s} {len(pids):5d} {off:17.2f} {plain:14.2f} {plain / off:6.2f}  "
-                  f"{a.plain} plain exposures")
+            _row(scene.name, len(pids), off, plain, f"{a.plain} plain exposures")
     return 0
 
 

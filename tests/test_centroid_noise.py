@@ -10,6 +10,7 @@ mean (bias removed) must lie at or above the bound within Monte Carlo error, and
 from __future__ import annotations
 
 import math
+import os
 from types import SimpleNamespace
 
 import numpy as np
@@ -267,10 +268,22 @@ def test_control_stats_known_answer():
     assert np.isnan(cn.control_stats(cov_lin, np.zeros(2), few, pred, (0, 0))["sigma_u_px"])
 
 
+def render_default(fn, *args, **kw):
+    """``fn(*args, **kw)`` with the render's own exposure counts (the suite's conftest sets
+    ``OCCBENCH_CENTROID_EXPOSURES`` for cheap test renders)."""
+    keep = os.environ.pop(cn.ENV, None)
+    try:
+        return fn(*args, **kw)
+    finally:
+        if keep is not None:
+            os.environ[cn.ENV] = keep
+
+
 @pytest.fixture(scope="module")
 def ci_exposures(ci_pose):
     """Pose 0's first frame (4 LEDs): its first-order model, and K = 200 exposures (the seeds of
-    the render's own, then more) detected, with the model's predictions."""
+    the render's own, then more) detected, with the model's predictions; and the pose's other
+    frame (the same 4 LEDs and 5 more) as the render measures it."""
     scene, layers, frames = ci_pose
     fr = frames[0]
     sensor = Sensor.from_spec(scene.camera, scene.render.scale)
@@ -283,8 +296,23 @@ def ci_exposures(ci_pose):
         crops = fn.exposure(rad, rng(scene.seed, "centroid_noise", fr.frame_id, k))
         meas[k], pred[k] = fn.centroids(crops), fn.predicted(crops)
     assert np.isfinite(meas).all() and np.isfinite(pred).all()
-    return SimpleNamespace(scene=scene, sensor=sensor, fr=fr, rad=rad, img=img, fn=fn, cov=cov,
-                           mean=mean, meas=meas, pred=pred)
+    rad1, img1, _ = expose_frame(scene, sensor, layers, frames[1])
+    rows1 = render_default(cn.measure_frame, scene, sensor, frames[1], rad1, img1, b"", pose_frames=frames)
+    return SimpleNamespace(scene=scene, sensor=sensor, fr=fr, frames=frames, rad=rad, img=img, fn=fn,
+                           cov=cov, mean=mean, meas=meas, pred=pred, rows1=rows1)
+
+
+def method_rows(c, sel=None):
+    """The table's rows of the pose (its two frames), frame 0's exposures ``sel`` of the
+    fixture's (default: the render's own, the first :func:`cn.control_counts` of them)."""
+    counts = cn.control_counts(c.frames)
+    rows0 = []
+    for j, lid in enumerate(c.fn.ids):
+        s = np.arange(counts[lid]) if sel is None else sel
+        rows0.append(dict(frame_id=c.fr.frame_id, led_id=lid, **cn._NAN_ROW,
+                          _cv=dict(cov=c.cov[j], c0=c.mean[j], xy=c.meas[s, j], pred=c.pred[s, j],
+                                   centre=c.fn.expected[lid])))
+    return cn.pose_rows(rows0 + c.rows1)[:len(rows0)]
 
 
 def test_gradient_is_the_detectors_derivative(ci_exposures):
@@ -322,35 +350,45 @@ def test_gradient_is_the_detectors_derivative(ci_exposures):
 
 
 def test_control_variate_matches_plain_monte_carlo(ci_exposures):
-    """The table's method (the first-order model and CONTROL_EXPOSURES exposures) against 200
-    plain exposures:
-    the ratio of the σ's, pooled over the frame's blobs and axes, is 1 within 3 standard errors of
-    that mean (the plain σ's own error, 1/sqrt(2·199) = 5 %, and the method's); the first-order
-    model alone misses part of the noise (a pixel crossing the threshold changes the pixels
-    fitted), which the exposures put back."""
+    """The table's method (the first-order model, and :data:`CONTROL_DOF` degrees of freedom of
+    exposures per LED pooled over the pose's two frames: 5 exposures in each) against 200 plain
+    exposures of frame 0: the ratio of the σ's, pooled over the frame's blobs and axes, is 1
+    within 3 standard errors of that mean (the plain σ's own error, 1/sqrt(2·199) = 5 %, and the
+    method's), and its rms over the blobs' axes under 10 % (measured 6.8 %; 8 exposures of frame
+    0 alone, the method before the pooling, 6.9 % with these seeds, 7 to 15 % with others); the
+    first-order model alone misses part of the noise (a pixel crossing the threshold changes the
+    pixels fitted), which the exposures put back.  The bias: within half a σ of the plain mean's
+    (measured: 0.29 σ at most)."""
     c = ci_exposures
-    K = cn.CONTROL_EXPOSURES
     plain = np.stack([np.sqrt(np.diag(np.cov(c.meas[:, j].T))) for j in range(len(c.fn.ids))])
-    cv = np.array([[st["sigma_u_px"], st["sigma_v_px"]] for st in
-                   (cn.control_stats(c.cov[j], c.mean[j], c.meas[:K, j], c.pred[:K, j], (0, 0))
-                    for j in range(len(c.fn.ids)))])
+    rows = method_rows(c)
+    cv = np.array([[r_["sigma_u_px"], r_["sigma_v_px"]] for r_ in rows])
     lin = np.sqrt(np.stack([np.diag(S) for S in c.cov]))
     r = (cv / plain).ravel()
     se = r.std(ddof=1) / math.sqrt(r.size)
-    assert abs(r.mean() - 1) <= 3 * se and se < 0.05, f"σ ratio {r.mean():.3f} ± {se:.3f}: {np.round(r, 3)}"
+    msg = f"σ ratio {r.mean():.3f} ± {se:.3f}, rms {np.sqrt(np.mean((r - 1) ** 2)):.3f}: {np.round(r, 3)}"
+    print(msg)
+    assert abs(r.mean() - 1) <= 3 * se and se < 0.05 and np.sqrt(np.mean((r - 1) ** 2)) < 0.10, msg
     assert (lin / plain).mean() < r.mean()
+    # the bias: the plain mean's, to its own error and the method's
+    plain_bias = c.meas.mean(axis=0) - np.array([c.fn.expected[i] for i in c.fn.ids])
+    got = np.array([[r_["bias_u_px"], r_["bias_v_px"]] for r_ in rows])
+    assert (np.abs(got - plain_bias) < 0.5 * plain).all(), np.round((got - plain_bias) / plain, 3)
     # the render's rows are these statistics (the same seeds)
-    rows = cn.measure_frame(c.scene, c.sensor, c.fr, c.rad, c.img, b"", exposures=K)
-    got = {r_["led_id"]: r_ for r_ in rows}
+    rendered = render_default(cn.measure_frame, c.scene, c.sensor, c.fr, c.rad, c.img, b"",
+                              pose_frames=c.frames)
+    mine = cn.pose_rows(rendered + c.rows1)[:len(c.fr.active)]
+    by_led = {r_["led_id"]: r_ for r_ in mine}
     for j, lid in enumerate(c.fn.ids):
-        assert got[lid]["sigma_u_px"] == pytest.approx(cv[j, 0], rel=1e-9)
+        assert by_led[lid]["sigma_u_px"] == pytest.approx(cv[j, 0], rel=1e-9)
+        assert by_led[lid]["bias_v_px"] == pytest.approx(got[j, 1], rel=1e-9)
 
 
 # ------------------------------------------------------------------ the ML solve at the bound
 @needs_kernel
 def test_ml_solve_sits_at_the_bound(ci_exposures):
     """The bound from the table's covariances (the first-order model and the render's
-    CONTROL_EXPOSURES exposures); T = 200 other exposures of the same frame, each detected and solved by maximum
+    exposures, pooled over the pose: :func:`method_rows`); T = 200 other exposures of the same frame, each detected and solved by maximum
     likelihood from the true pose, give a position covariance whose trace must be within 3 s.e.
     of the bound's or above it, and efficiency ≥ 0.8.
 
@@ -359,7 +397,7 @@ def test_ml_solve_sits_at_the_bound(ci_exposures):
     sqrt(2 tr Σ² / (T − 1)) / tr Σ for the ML trace, ≤ 10 % at T = 200)."""
     c = ci_exposures
     scene, fn, fr = c.scene, c.fn, c.fr
-    T, K = 200, cn.CONTROL_EXPOSURES
+    T, K = 200, cn.control_counts(c.frames)[fr.active[0]]
     trial = np.stack([fn.centroids(fn.exposure(c.rad, rng(scene.seed, "ml-check", fr.frame_id, t)))
                       for t in range(T)])
     assert np.isfinite(trial).all()
@@ -368,13 +406,14 @@ def test_ml_solve_sits_at_the_bound(ci_exposures):
     R0, C0 = fr.pose.R_wc, fr.pose.C
 
     def bound_trace(sel):
-        st = [cn.control_stats(c.cov[j], c.mean[j], c.meas[sel, j], c.pred[sel, j], (0, 0)) for j in range(len(ids))]
+        st = method_rows(c, sel)
         cov = bound.covariances(*(np.array([s_[k] for s_ in st]) for k in ("sigma_u_px", "sigma_v_px", "rho")))
         return np.trace(bound.crlb_position_cov(fn.camera, (R0, C0), X, cov_px=cov)), cov
 
     b, cov = bound_trace(np.arange(K))
     # the same number through the dataset's path: measure_frame's rows, frame_bound_tables
-    rows = cn.measure_frame(scene, c.sensor, fr, c.rad, c.img, b"", exposures=K)
+    rows = cn.pose_rows(render_default(cn.measure_frame, scene, c.sensor, fr, c.rad, c.img, b"",
+                                       pose_frames=c.frames) + c.rows1)[:len(fr.active)]
     tb = bound.frame_bound_tables(fn.camera, _truth({fr.frame_id: (R0, C0)}),
                                   pd.DataFrame(dict(frame_id=fr.frame_id, led_id=ids)), fn.leds,
                                   pd.DataFrame(rows), pd.DataFrame(dict(frame_id=fr.frame_id, led_id=ids,
@@ -447,3 +486,23 @@ def test_a_photo_pipelines_covariance_is_pooled_over_the_pose_by_degrees_of_free
         assert r["rho"] == pytest.approx(S[0, 1] / np.sqrt(S[0, 0] * S[1, 1]), rel=1e-9)
         assert r["bias_u_px"] == before["bias_u_px"] and r["n_exposures"] == before["n_exposures"]
     assert np.isnan(pooled[3]["sigma_u_px"])
+
+
+def test_panels_are_measured_by_plain_exposures_with_the_scenes_detector():
+    """A panel's centre is its line centroid (``shape_model='any'``), which the disk fit's
+    gradient does not predict: office-panels (raw) is measured by plain exposures, pooled over
+    the pose, with the detector settings its evaluation uses; ci-small (raw disks) by the
+    first-order model; a photo pipeline by plain exposures."""
+    panels, ci, photo = (load_scene(f"scenes/{n}.yaml") for n in ("office-panels", "ci-small", "paper-exp-realistic"))
+    assert not cn.linearised(panels.camera.sensor, P.detect_params(panels))
+    assert cn.linearised(ci.camera.sensor, P.detect_params(ci))
+    assert not cn.linearised(photo.camera.sensor, P.detect_params(photo))
+    fr = P.plan(panels)[0]
+    cam = P.scene_camera(panels)
+    fn = cn.FrameNoise(panels, Sensor.from_spec(panels.camera, panels.render.scale), fr.pose, fr.active,
+                       np.zeros((cam.height, cam.width), np.uint16))
+    assert fn.kw["params"] == P.detect_params(panels) and fn.kw["params"].shape_model == "any"
+    rows_ = [dict(frame_id=f, led_id=1, sigma_u_px=s, sigma_v_px=s, rho=0.0, bias_u_px=0.0, bias_v_px=0.0,
+                  n_exposures=16, _plain=True) for f, s in ((0, 0.1), (1, 0.2))]
+    pooled = cn.pose_rows(rows_)
+    assert pooled[0]["sigma_u_px"] == pytest.approx(math.sqrt((0.01 + 0.04) / 2)) and "_plain" not in pooled[0]

@@ -61,7 +61,7 @@ from .background import (background_noise, clip_level, diff_sigma, photo_backgro
                          use_levels)
 from .diskfit import DiskFit, fit_disk
 from .ids import check_decode_inputs, decoded_ids, frequencies, max_stripe_gap, oracle_ids
-from .measure import Measured, crop_blobs, measure_blobs, saturation_level
+from .measure import Measured, common_axis, crop_blobs, measure_blobs, prepare_blob, saturation_level
 from .params import DEFAULT_PARAMS, DetectParams
 from .readers import (DetectInputs, fit_camera, read_camera_json, read_image, read_inputs,
                       read_leds_csv)
@@ -71,7 +71,7 @@ __all__ = ["detect", "detect_reference", "detect_file", "detect_inputs", "detect
            "DetectParams", "DEFAULT_PARAMS", "DetectInputs", "read_inputs", "read_camera_json",
            "read_leds_csv", "read_image", "fit_camera", "camera_for_image", "to_gray",
            "background_noise", "diff_sigma", "photo_background", "clip_level", "segment", "Blob",
-           "fit_disk", "DiskFit"]
+           "fit_disk", "DiskFit", "frame_levels"]
 
 
 def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: float = 0.0,
@@ -150,6 +150,26 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     if not (frequencies(leds) > 0).any():
         fhz = fsig = None
     return _detections(found, ids, conf, fhz, cut, fsig)
+
+
+def frame_levels(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: float = 0.0,
+                 saturation_dn: float | None = None, row_time_s: float | None = None,
+                 params: DetectParams = DEFAULT_PARAMS, **_ignored) -> dict:
+    """What :func:`detect`'s ``levels_out`` receives for this image (a raw frame's background,
+    noise and peak; the stripe axis of the blobs that cannot tell their own, when it has blobs),
+    without measuring a blob: the levels and the axis come before the fits, and the centroid
+    noise's windows (:mod:`benchmark.centroid_noise`) need only them.  ``_ignored``: the rest of
+    :func:`detect`'s keywords, so that one set of them serves both."""
+    row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
+    aspect = camera.fy / camera.fx
+    fr = prepare(image_dn, black_level, saturation_dn, True, params, aspect)
+    out: dict = {} if fr.photo else dict(background=fr.bg, sigma=fr.sigma_px, peak=fr.peak)
+    if fr.empty:
+        return out
+    crops = crop_blobs(fr, find_blobs(fr, aspect, max_stripe_gap(leds, row_time), params))
+    if crops:
+        out["axis"] = common_axis([prepare_blob(fr, c) for c in crops])
+    return out
 
 
 def touches_border(c, W: int, H: int) -> bool:
