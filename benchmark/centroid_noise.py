@@ -54,7 +54,9 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
 
 An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive, and
 a panel's line centroid (``shape_model == 'any'``) is not the disk fit whose gradient the model
-has: such a frame is measured over :data:`ISP_EXPOSURES` plain exposures, each LED's covariance
+has: such a frame is measured over :data:`ISP_EXPOSURES` plain exposures (panels:
+:data:`PANEL_EXPOSURES`, detected without the disk fits that their centre does not use,
+:func:`benchmark.detect.line_centres`), each LED's covariance
 pooled over the frames of its pose (:func:`pool_pose`; paper-exp-realistic and the other photo
 scenes, office-panels), with the detector settings of the scene's evaluation
 (:func:`benchmark.pipeline.detect_params`).  ``OCCBENCH_CENTROID_EXPOSURES`` sets the number of
@@ -76,6 +78,7 @@ import os
 from pathlib import Path
 from typing import Sequence
 
+import cv2
 import numpy as np
 import pandas as pd
 
@@ -90,6 +93,10 @@ EXPOSURES = 200
 #: ... per frame of a photo pipeline, pooled per LED over its pose's frames (:func:`pool_pose`):
 #: 200 per frame cost 41x paper-exp-realistic's render (``python -m benchmarks noise``)
 ISP_EXPOSURES = 16
+#: ... per frame of panels (``shape_model == 'any'``, raw): σ to 1/sqrt(2 · 63) = 9 % (office-panels
+#: has one frame per pose, nothing to pool); their detection has no disk fit to pay for
+#: (:func:`benchmark.detect.line_centres`)
+PANEL_EXPOSURES = 64
 #: degrees of freedom, per LED and pose, of the exposures beside the first-order model
 #: (:func:`control_counts`, :func:`control_pool`): σ to about 4 % (module docstring)
 CONTROL_DOF = 7
@@ -183,11 +190,22 @@ class FrameNoise:
         lv = frame_levels(image, self.camera, self.leds, **self.kw)
         if "axis" not in lv:       # (no blob at all: the readout's axis, as stripes would have it)
             lv["axis"] = 0 if self.spec.readout == "rows" else 1
+        lv["outside_peak"] = self._outside_peak(image)
+        return lv
+
+    def _outside_peak(self, image: np.ndarray) -> float:
+        """The peak above black of the frame with its windows zeroed (as the detector measures a
+        peak); an unsigned mono frame's by a masked maximum, without a copy of the frame."""
+        if image.ndim == 2 and image.dtype in (np.uint8, np.uint16):
+            mask = np.full(image.shape, 255, np.uint8)
+            for y0, y1, x0, x1 in self.boxes:
+                mask[y0:y1, x0:x1] = 0
+            top = cv2.minMaxLoc(image, mask)[1] if mask.any() else 0.0   # (≥ the windows' zeros)
+            return float(np.float32(top) - np.float32(self.kw["black_level"]))
         rest = np.array(image, copy=True)
         for y0, y1, x0, x1 in self.boxes:
             rest[y0:y1, x0:x1] = 0
-        lv["outside_peak"] = _gray_peak([rest], self.kw["black_level"])
-        return lv
+        return _gray_peak([rest], self.kw["black_level"])
 
     def exposure(self, radiance: np.ndarray, g: np.random.Generator) -> list[np.ndarray]:
         """The windows of one exposure, as the dataset's image file would hold them."""
@@ -241,7 +259,6 @@ class FrameNoise:
         """(n_leds, 2) centroids (frame pixels) of each LED in its window; NaN where not found,
         or not in ``sel`` (indices of ``self.ids``; default all: every window still sets the
         peak, as in the whole frame)."""
-        from .detect import detect
         lv = dict(self.levels)
         if self.spec.output != "jpeg":            # (a photo maps its own background)
             lv["peak"] = max(lv["outside_peak"], _gray_peak(crops, self.kw["black_level"]))
@@ -249,11 +266,22 @@ class FrameNoise:
         for j in range(len(self.ids)) if sel is None else sel:
             lid, (y0, _, x0, _), c = self.ids[j], self.boxes[j], crops[j]
             exp = {k: (u - x0, v - y0) for k, (u, v) in self.expected.items()}
-            d = detect(c, self.camera, self.leds, expected=exp, levels=lv, **self.kw)
+            d = self._detect(c, exp, lv)
             hit = np.flatnonzero(d.led_id == lid)
             if hit.size:
                 out[j] = d.u[hit[0]] + x0, d.v[hit[0]] + y0
         return out
+
+    def _detect(self, crop: np.ndarray, expected: dict, levels: dict):
+        """The detector's ids and centres in a window; for panels (``shape_model == 'any'``)
+        without the disk fits that their centres do not use (:func:`benchmark.detect.line_centres`:
+        the same numbers)."""
+        from .detect import detect, line_centres
+        if self.kw["params"].shape_model != "disk":
+            d = line_centres(crop, self.camera, self.leds, expected=expected, levels=levels, **self.kw)
+            if d is not None:
+                return d
+        return detect(crop, self.camera, self.leds, expected=expected, levels=levels, **self.kw)
 
 
 def linearised(spec, params=None) -> bool:
@@ -286,9 +314,9 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     the image as a reader decodes it).  ``exposures``: that many exposures of every LED (default
     :func:`exposure_count`; else, where :func:`linearised`, :func:`control_counts` over
     ``pose_frames``, the frames of its pose (default: this one alone), beside the first-order
-    model; else :data:`ISP_EXPOSURES` alone)."""
+    model; else :data:`ISP_EXPOSURES` (:data:`PANEL_EXPOSURES` for panels) alone)."""
     from .pipeline import detect_params
-    from .sensor import decode
+    from .sensor import decode, needs_isp
     linear = linearised(scene.camera.sensor, detect_params(scene))
     K = exposure_count() if exposures is None else int(exposures)
     image = dn if dn.ndim == 2 and scene.camera.sensor.output != "jpeg" else decode(data)
@@ -296,7 +324,8 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     centres = [fn.expected[i] for i in fn.ids]
     if K is None:
         per = control_counts(pose_frames or [frame]) if linear else {}
-        counts = np.array([per.get(i, ISP_EXPOSURES) for i in fn.ids], dtype=int)
+        plain = ISP_EXPOSURES if needs_isp(scene.camera.sensor) else PANEL_EXPOSURES
+        counts = np.array([per.get(i, plain) for i in fn.ids], dtype=int)
     else:
         counts = np.full(len(fn.ids), K, dtype=int)
     if linear:

@@ -506,3 +506,31 @@ def test_panels_are_measured_by_plain_exposures_with_the_scenes_detector():
                   n_exposures=16, _plain=True) for f, s in ((0, 0.1), (1, 0.2))]
     pooled = cn.pose_rows(rows_)
     assert pooled[0]["sigma_u_px"] == pytest.approx(math.sqrt((0.01 + 0.04) / 2)) and "_plain" not in pooled[0]
+
+
+@pytest.mark.parametrize("yaw", [0.3, 0.9])
+def test_line_centres_are_the_detectors_panel_centres(yaw):
+    """``detect.line_centres`` (no disk fits) gives :func:`detect`'s ids and centres for panels
+    (``shape_model='any'``), bit for bit: striped panels with noise, two of them in one image,
+    with a frame's levels and without."""
+    from benchmark.camera import Camera
+    from benchmark.detect import DetectParams, detect, line_centres
+    from benchmark.geometry import LedMap
+    from test_led_shapes import _striped
+    cam = Camera.from_spec(load_scene("scenes/ci-small.yaml").camera, 0.5)
+    leds = LedMap(np.arange(2), np.zeros((2, 3)), np.full(2, 0.1), np.zeros(2))
+    a, ca = _striped(100.3, 120.6, ("rect", 30.0, 18.0, yaw), 8, 1.5)
+    b, cb = _striped(220.7, 110.2, ("rect", 24.0, 24.0, -yaw), 8, 1.5)
+    g = np.random.default_rng(2)
+    kw = dict(black_level=20, expected={0: tuple(ca), 1: tuple(cb)}, params=DetectParams(shape_model="any"))
+    lv: dict = {}
+    detect(20 + 800 * (a + b) + g.normal(0, 3.0, a.shape), cam, leds, levels_out=lv, mode="oracle", **kw)
+    for k in range(6):
+        img = (20 + 800 * (a + b) + g.normal(0, 3.0, a.shape)).astype(np.float32)
+        for levels in (None, lv):
+            want = detect(img, cam, leds, mode="oracle", levels=levels, **kw)
+            got = line_centres(img, cam, leds, levels=levels, **kw)
+            assert len(want) == 2 and got is not None
+            np.testing.assert_array_equal(got.led_id, want.led_id)
+            np.testing.assert_array_equal(got.u, want.u)
+            np.testing.assert_array_equal(got.v, want.v)

@@ -71,7 +71,7 @@ __all__ = ["detect", "detect_reference", "detect_file", "detect_inputs", "detect
            "DetectParams", "DEFAULT_PARAMS", "DetectInputs", "read_inputs", "read_camera_json",
            "read_leds_csv", "read_image", "fit_camera", "camera_for_image", "to_gray",
            "background_noise", "diff_sigma", "photo_background", "clip_level", "segment", "Blob",
-           "fit_disk", "DiskFit", "frame_levels"]
+           "fit_disk", "DiskFit", "frame_levels", "line_centres"]
 
 
 def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: float = 0.0,
@@ -170,6 +170,43 @@ def frame_levels(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_le
     if crops:
         out["axis"] = common_axis([prepare_blob(fr, c) for c in crops])
     return out
+
+
+def line_centres(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: float = 0.0,
+                 saturation_dn: float | None = None, expected: dict[int, tuple[float, float]] | None = None,
+                 row_time_s: float | None = None, gate_px: float | None = None,
+                 params: DetectParams = DEFAULT_PARAMS, levels: dict | None = None,
+                 **_ignored) -> Detections | None:
+    """:func:`detect`'s oracle ids and centres where the fixtures are not disks
+    (``params.shape_model == 'any'``: the centre is the line centroid,
+    :func:`~benchmark.detect.shapes.line_centroid`), without the disk fits, which such a centre
+    does not use (the centroid noise's plain exposures of panels, :mod:`benchmark.centroid_noise`).
+    The oracle gate takes each blob's radius from its area.  None where a blob has no line
+    centroid (:func:`detect` then falls back on its disk fit: call it).  Other fields are
+    zero."""
+    from .shapes import line_centroid
+    row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
+    aspect = camera.fy / camera.fx
+    fr = prepare(image_dn, black_level, saturation_dn, True, params, aspect)
+    if levels is not None and not fr.photo:
+        use_levels(fr, levels, params)
+    crops = [] if fr.empty else crop_blobs(fr, find_blobs(fr, aspect, max_stripe_gap(leds, row_time), params))
+    if not crops:
+        return Detections.empty()
+    saturation_level(fr, crops, params)
+    prepared = [prepare_blob(fr, c) for c in crops]
+    axis = levels.get("axis") if levels is not None else None
+    consensus = common_axis(prepared) if axis is None else axis
+    found = []
+    for c, b in zip(crops, prepared):
+        ax = consensus if b.axis is None else b.axis
+        u, v, _, _ = line_centroid(b.I, c.dil, ax, params.disk_level)
+        if not np.isfinite(u):
+            return None
+        found.append(Measured(u + c.x0, v + c.y0, float(c.area), 0.0, bool(b.sat.any()), None, None, ax,
+                              False, float(np.sqrt(c.area / np.pi))))
+    cut = np.array([touches_border(c, fr.W, fr.H) for c in crops], dtype=bool)
+    return _detections(found, *oracle_ids(found, expected, gate_px), None, cut)
 
 
 def touches_border(c, W: int, H: int) -> bool:
