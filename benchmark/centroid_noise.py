@@ -54,10 +54,10 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
 
 An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive, and
 a panel's line centroid (``shape_model == 'any'``) is not the disk fit whose gradient the model
-has: such a frame is measured over :data:`ISP_EXPOSURES` plain exposures (panels:
-:data:`PANEL_EXPOSURES`, detected without the disk fits that their centre does not use,
-:func:`benchmark.detect.line_centres`), each LED's covariance
-pooled over the frames of its pose (:func:`pool_pose`; paper-exp-realistic and the other photo
+has: such a frame is measured by plain exposures, :data:`ISP_EXPOSURES` per frame of a photo
+pipeline, :data:`PLAIN_DOF` degrees of freedom per LED and pose for panels (detected without the
+disk fits that their centre does not use, :func:`benchmark.detect.line_centres`), each LED's
+covariance pooled over the frames of its pose (:func:`pool_pose`; paper-exp-realistic and the other photo
 scenes, office-panels), with the detector settings of the scene's evaluation
 (:func:`benchmark.pipeline.detect_params`).  ``OCCBENCH_CENTROID_EXPOSURES`` sets the number of
 exposures per frame of either method (the dataset's
@@ -93,10 +93,10 @@ EXPOSURES = 200
 #: ... per frame of a photo pipeline, pooled per LED over its pose's frames (:func:`pool_pose`):
 #: 200 per frame cost 41x paper-exp-realistic's render (``python -m benchmarks noise``)
 ISP_EXPOSURES = 16
-#: ... per frame of panels (``shape_model == 'any'``, raw): σ to 1/sqrt(2 · 63) = 9 % (office-panels
-#: has one frame per pose, nothing to pool); their detection has no disk fit to pay for
-#: (:func:`benchmark.detect.line_centres`)
-PANEL_EXPOSURES = 64
+#: degrees of freedom, per LED and pose, of panels' plain exposures (raw, ``shape_model ==
+#: 'any'``), pooled over the pose's frames (:func:`control_counts`, :func:`pool_pose`): σ to
+#: 1/sqrt(2 · 48) = 10 % (office-panels: one frame per pose, 49 exposures)
+PLAIN_DOF = 48
 #: degrees of freedom, per LED and pose, of the exposures beside the first-order model
 #: (:func:`control_counts`, :func:`control_pool`): σ to about 4 % (module docstring)
 CONTROL_DOF = 7
@@ -207,14 +207,21 @@ class FrameNoise:
             rest[y0:y1, x0:x1] = 0
         return _gray_peak([rest], self.kw["black_level"])
 
-    def exposure(self, radiance: np.ndarray, g: np.random.Generator) -> list[np.ndarray]:
-        """The windows of one exposure, as the dataset's image file would hold them."""
+    def exposure(self, radiance: np.ndarray, g: np.random.Generator,
+                 sel: Sequence[int] | None = None) -> list:
+        """The windows of one exposure, as the dataset's image file would hold them: those of
+        ``sel`` (indices of ``self.ids``; default all; the others None)."""
         from .sensor import decode, encode, needs_isp
-        crops = self.sensor.capture_windows([radiance[y0:y1, x0:x1] for y0, y1, x0, x1 in self.boxes],
-                                            [(y0, x0) for y0, _, x0, _ in self.boxes], g)
+        idx = range(len(self.boxes)) if sel is None else list(sel)
+        boxes = [self.boxes[j] for j in idx]
+        crops = self.sensor.capture_windows([radiance[y0:y1, x0:x1] for y0, y1, x0, x1 in boxes],
+                                            [(y0, x0) for y0, _, x0, _ in boxes], g)
         if needs_isp(self.spec):      # through the file, as the detector sees it (JPEG's loss)
             crops = [decode(encode(c, self.spec)) for c in crops]
-        return crops
+        out: list = [None] * len(self.boxes)
+        for j, c in zip(idx, crops):
+            out[j] = c
+        return out
 
     def linear(self, radiance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(covariance (n_leds, 2, 2), centroid (n_leds, 2)) of each LED's centroid, to first
@@ -297,13 +304,15 @@ def linearised(spec, params=None) -> bool:
     return not needs_isp(spec) and (params is None or params.shape_model == "disk")
 
 
-def control_counts(frames) -> dict[int, int]:
-    """Exposures per frame for each LED id lit in ``frames`` (one pose's): ``1 + ceil(CONTROL_DOF /
-    n)`` for an LED lit in n of them, so that the nonlinear part that the exposures measure has at
-    least :data:`CONTROL_DOF` degrees of freedom pooled over the pose (:func:`control_pool`)."""
+def control_counts(frames, dof: int = CONTROL_DOF) -> dict[int, int]:
+    """Exposures per frame for each LED id lit in ``frames`` (one pose's): ``1 + ceil(dof / n)``
+    for an LED lit in n of them, so that what the exposures measure has at least ``dof`` degrees
+    of freedom pooled over the pose (:func:`control_pool`: the nonlinear part beside the
+    first-order model, :data:`CONTROL_DOF`; :func:`pool_pose`: plain exposures,
+    :data:`PLAIN_DOF`)."""
     from collections import Counter
     lit = Counter(int(i) for fr in frames for i in fr.active)
-    return {i: 1 + math.ceil(CONTROL_DOF / n) for i, n in lit.items()}
+    return {i: 1 + math.ceil(dof / n) for i, n in lit.items()}
 
 
 def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndarray, data: bytes,
@@ -314,7 +323,8 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     the image as a reader decodes it).  ``exposures``: that many exposures of every LED (default
     :func:`exposure_count`; else, where :func:`linearised`, :func:`control_counts` over
     ``pose_frames``, the frames of its pose (default: this one alone), beside the first-order
-    model; else :data:`ISP_EXPOSURES` (:data:`PANEL_EXPOSURES` for panels) alone)."""
+    model; else plain exposures alone: :data:`ISP_EXPOSURES` per frame of a photo pipeline,
+    panels :data:`PLAIN_DOF` per LED and pose)."""
     from .pipeline import detect_params
     from .sensor import decode, needs_isp
     linear = linearised(scene.camera.sensor, detect_params(scene))
@@ -323,9 +333,9 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     fn = FrameNoise(scene, sensor, frame.pose, frame.active, image)
     centres = [fn.expected[i] for i in fn.ids]
     if K is None:
-        per = control_counts(pose_frames or [frame]) if linear else {}
-        plain = ISP_EXPOSURES if needs_isp(scene.camera.sensor) else PANEL_EXPOSURES
-        counts = np.array([per.get(i, plain) for i in fn.ids], dtype=int)
+        per = control_counts(pose_frames or [frame], CONTROL_DOF if linear else PLAIN_DOF)
+        counts = np.array([ISP_EXPOSURES if needs_isp(scene.camera.sensor) else per[i] for i in fn.ids],
+                          dtype=int)
     else:
         counts = np.full(len(fn.ids), K, dtype=int)
     if linear:
@@ -334,13 +344,14 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     samples, pred = np.full((Kf, len(fn.ids), 2), np.nan), np.full((Kf, len(fn.ids), 2), np.nan)
     for k in range(Kf):
         g = rng(scene.seed, "centroid_noise", frame.frame_id, k)
-        crops = fn.exposure(radiance, g)           # (every window: the peak is the frame's)
         sel = np.flatnonzero(k < counts)           # (the LEDs that still want exposures)
+        # every window of a raw frame (the peak is the frame's); a photo maps its own background
+        crops = fn.exposure(radiance, g, sel if scene.camera.sensor.output == "jpeg" else None)
         samples[k] = fn.centroids(crops, sel)
         if linear:
             pred[k] = fn.predicted(crops, sel)
     if not linear:         # (marked: pooled over the pose by pose_rows)
-        return [{**r, "_plain": True} for r in rows(frame.frame_id, fn.active, fn.ids, centres, samples)]
+        return [{**r, "_plain": True} for r in rows(frame.frame_id, fn.active, fn.ids, centres, samples, counts)]
     cvs = {lid: dict(cov=cov[j], c0=mean[j], xy=samples[:counts[j], j], pred=pred[:counts[j], j],
                      centre=centres[j]) for j, lid in enumerate(fn.ids)}
     return [{"frame_id": int(frame.frame_id), "led_id": int(i), **_NAN_ROW,
@@ -348,9 +359,12 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
 
 
 def rows(frame_id: int, active: Sequence[int], ids: Sequence[int], centres: Sequence[tuple[float, float]],
-         samples: np.ndarray) -> list[dict]:
-    """Per active LED: the statistics of its (K, 2) centroid samples (NaN rows for the others)."""
-    stats = {lid: blob_stats(samples[:, j], c) for j, (lid, c) in enumerate(zip(ids, centres))}
+         samples: np.ndarray, counts: Sequence[int] | None = None) -> list[dict]:
+    """Per active LED: the statistics of its (K, 2) centroid samples, the first ``counts[j]`` of
+    them (default all; NaN rows for the others)."""
+    K = len(samples)
+    stats = {lid: blob_stats(samples[:K if counts is None else counts[j], j], c)
+             for j, (lid, c) in enumerate(zip(ids, centres))}
     return [{"frame_id": int(frame_id), "led_id": int(i), **stats.get(int(i), _NAN_ROW)} for i in active]
 
 
