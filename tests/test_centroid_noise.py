@@ -551,3 +551,24 @@ def test_exposures_per_frame_give_each_led_its_degrees_of_freedom_over_the_pose(
     spent = sum(cn.control_counts(frames)[i] for f in frames for i in f.active)
     assert spent <= 0.35 * 8 * sum(len(f.active) for f in frames), spent
     assert cn.control_counts(frames)[5] == 8 and cn.control_counts(frames)[0] == 2
+
+
+def test_frame_levels_are_what_a_detection_reports():
+    """``detect.frame_levels`` (no blob measured) gives the levels and stripe axis that
+    ``detect(levels_out=...)`` gives: a synthetic striped frame, and one with no blob."""
+    from benchmark.camera import Camera
+    from benchmark.detect import DetectParams, detect, frame_levels
+    from benchmark.geometry import LedMap
+    from test_led_shapes import _striped
+    cam = Camera.from_spec(load_scene("scenes/ci-small.yaml").camera, 0.5)
+    leds = LedMap(np.arange(2), np.zeros((2, 3)), np.full(2, 0.1), np.zeros(2))
+    a, _ = _striped(100.3, 120.6, ("ring", 0.0, 14.0), 8, 1.5)
+    b, _ = _striped(220.7, 110.2, ("rect", 24.0, 24.0, 0.4), 8, 3.0)
+    g = np.random.default_rng(3)
+    for blobs, img in ((True, 20 + 800 * (a + b) + g.normal(0, 3.0, a.shape)), (False, 20 + g.normal(0, 3.0, a.shape))):
+        img = np.round(img).astype(np.uint16)
+        for params in (DetectParams(), DetectParams(shape_model="any")):
+            want: dict = {}
+            detect(img, cam, leds, black_level=20, levels_out=want, params=params, mode="oracle", expected={})
+            assert frame_levels(img, cam, leds, black_level=20, params=params, mode="oracle") == want
+            assert ("axis" in want) == blobs and {"background", "sigma", "peak"} <= set(want)
