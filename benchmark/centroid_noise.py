@@ -41,12 +41,13 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
    of the nonlinear part alone.  Δ and the bias's offset from the noise-free centroid are pooled
    per LED over its pose's frames (the same LED seen from the same place; the frames differ in
    the stripes' phase and which neighbours are lit), and each LED gets :data:`CONTROL_DOF`
-   degrees of freedom over the pose (:func:`control_counts`: 1 + ceil(7 / n) exposures in each
-   of the n frames it is lit in; every window is still exposed, so that the peak is the
+   degrees of freedom over the pose (:func:`control_counts`: 1 + ceil(7 / n) exposures, at least
+   :data:`CONTROL_MIN`, in each of the n frames it is lit in; every window is still exposed, so that the peak is the
    frame's, but only those LEDs detected).  On ci-small (pose 0's first frame, 4 blobs, against
    200 plain exposures, whose own error is 5 %) σ comes out 0.99 ± 0.03 of the plain σ, 7 % rms
    over the blobs' axes, as with 8 exposures in each frame before the pooling
-   (tests/test_centroid_noise.py).  The frame's levels (background, noise, peak, stripe axis)
+   (tests/test_centroid_noise.py); on paper-sim (pose 0, frames 0 and 6, 12 blobs) 1.01 ± 0.01,
+   6 % rms, against 5 % with 8 exposures in every frame (the plain σ's own error is 5 %).  The frame's levels (background, noise, peak, stripe axis)
    come from :func:`benchmark.detect.frame_levels`: what a whole detection sets, without its fits.
 
    Cost: see ``python -m benchmarks noise`` (what remains is the exposures' disk fits' LM, and
@@ -100,6 +101,10 @@ PLAIN_DOF = 48
 #: degrees of freedom, per LED and pose, of the exposures beside the first-order model
 #: (:func:`control_counts`, :func:`control_pool`): σ to about 4 % (module docstring)
 CONTROL_DOF = 7
+#: ... and at least this many exposures in each frame: with 2 in each of paper-sim's 7 frames the
+#: pooled σ came out 3 % high on average and 6 % off per blob (against 200 plain exposures; 3: 1 %
+#: and 4 %, as 14 degrees of freedom did; 8 in every frame, before the pooling: 1 %)
+CONTROL_MIN = 3
 ENV = "OCCBENCH_CENTROID_EXPOSURES"
 #: a blob detected in fewer of the exposures than this fraction has no statistics (NaN)
 MIN_DETECTED = 0.5
@@ -306,13 +311,13 @@ def linearised(spec, params=None) -> bool:
 
 def control_counts(frames, dof: int = CONTROL_DOF) -> dict[int, int]:
     """Exposures per frame for each LED id lit in ``frames`` (one pose's): ``1 + ceil(dof / n)``
-    for an LED lit in n of them, so that what the exposures measure has at least ``dof`` degrees
+    (at least :data:`CONTROL_MIN`) for an LED lit in n of them, so that what the exposures measure has at least ``dof`` degrees
     of freedom pooled over the pose (:func:`control_pool`: the nonlinear part beside the
     first-order model, :data:`CONTROL_DOF`; :func:`pool_pose`: plain exposures,
     :data:`PLAIN_DOF`)."""
     from collections import Counter
     lit = Counter(int(i) for fr in frames for i in fr.active)
-    return {i: 1 + math.ceil(dof / n) for i, n in lit.items()}
+    return {i: max(CONTROL_MIN, 1 + math.ceil(dof / n)) for i, n in lit.items()}
 
 
 def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndarray, data: bytes,

@@ -539,18 +539,18 @@ def test_line_centres_are_the_detectors_panel_centres(yaw):
 def test_exposures_per_frame_give_each_led_its_degrees_of_freedom_over_the_pose():
     """paper-sim's pose: 7 frames lighting 3 to 9 LEDs; an LED lit in n of them gets
     1 + ceil(dof / n) exposures in each, so Σ (k − 1) ≥ dof for every LED (the control variate's
-    7; panels' plain exposures 48), the control variate at 35 % (117) of the detections that 8
-    exposures in every frame took."""
+    7, at least 3 in a frame; panels' plain exposures 48), the control variate at 41 % (138) of
+    the detections that 8 exposures in every frame took."""
     scene = load_scene("scenes/paper-sim.yaml")
     frames = [f for f in P.plan(scene) if f.pose.pose_id == 0]
     for dof in (cn.CONTROL_DOF, cn.PLAIN_DOF):
         k = cn.control_counts(frames, dof)
         lit = {i: sum(i in f.active for f in frames) for i in k}
         assert all(lit[i] * (k[i] - 1) >= dof for i in k)
-        assert all(lit[i] * (k[i] - 2) < dof for i in k)               # (no more than that needs)
+        assert all(lit[i] * (k[i] - 2) < dof or k[i] == cn.CONTROL_MIN for i in k)   # (no more than needed)
     spent = sum(cn.control_counts(frames)[i] for f in frames for i in f.active)
-    assert spent <= 0.35 * 8 * sum(len(f.active) for f in frames), spent
-    assert cn.control_counts(frames)[5] == 8 and cn.control_counts(frames)[0] == 2
+    assert spent <= 0.42 * 8 * sum(len(f.active) for f in frames), spent
+    assert cn.control_counts(frames)[5] == 8 and cn.control_counts(frames)[0] == 3
 
 
 def test_frame_levels_are_what_a_detection_reports():
