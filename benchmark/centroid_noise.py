@@ -50,8 +50,13 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
    6 % rms, against 5 % with 8 exposures in every frame (the plain σ's own error is 5 %).  The frame's levels (background, noise, peak, stripe axis)
    come from :func:`benchmark.detect.frame_levels`: what a whole detection sets, without its fits.
 
-   Cost: see ``python -m benchmarks noise`` (what remains is the exposures' disk fits' LM, and
-   the noise-free detection of each window with its gradient).
+   Cost (``python -m benchmarks noise SCENE --poses 2``, CPU seconds of the render per pose with
+   the table over without it, on the shared 2-core machine): ci-small 1.14–1.21, paper-sim 1.20,
+   office-panels 1.24–1.33 (8 exposures in every frame and whole detections for the frame's
+   levels cost 1.29, 1.48 and 1.49 in the same session), paper-exp-realistic 4.1–4.3 (3.9: its
+   16 plain exposures per frame are unchanged).  What remains is the exposures' disk fits (LM;
+   a fit warm-started from the noise-free one stops elsewhere, by up to 1.7 σ on ci-small: not
+   the detector's own noise) and each window's noise-free detection with its gradient.
 
 An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive, and
 a panel's line centroid (``shape_model == 'any'``) is not the disk fit whose gradient the model
