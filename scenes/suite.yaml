@@ -5,7 +5,7 @@
 # seed, a mode) or a scene file changes in a way that moves its figures; `occbench leaderboard`
 # refuses a suite whose seed disagrees with its scene file.
 suite: occbench-suite
-version: "2026.12.1"
+version: "2026.12.2"   # office-panels: a frequency plan below its lines' Nyquist limit, a whiteboard
 scenes:
   - {scene: paper-sim, seed: 20261212, mode: oracle}            # the study's simulation, literally
   - {scene: paper-exp, seed: 20261213, mode: oracle}            # the study's room, the table's camera
