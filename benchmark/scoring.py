@@ -38,14 +38,16 @@ Definitions (the study's equations and the choices the study leaves open)
   information of the full 6-DoF pose bounds the covariance of any unbiased position estimate, and
   ``crlb_rmse_3d_m = sqrt(trace)`` its RMSE.  Over a set of frames the bound aggregates like an
   RMSE: ``sqrt(mean(trace))``.  ``efficiency = crlb_rmse_3d_m / rmse_3d_m`` (1 = the physical
-  limit), with the bound taken over the same non-failed frames as the RMSE.  ``bias_rmse_3d_m``:
+  limit), with the bound and the RMSE taken over the same non-failed frames: those whose every
+  used LED has a measured noise (``n_bound_frames``; a blob cut by the frame edge has none).  ``bias_rmse_3d_m``:
   the position error that the detector's bias alone causes (per frame, aggregated like an RMSE over
   every frame of the group).  The bound is for a camera-only solver: a solver that
   also uses the IMU prior has more information and may show an efficiency above 1; so may a biased
   solver with a small variance.  Fewer than 3 LEDs (or a degenerate layout) leaves the pose
   unobservable: the bound is infinite, and so is a group's bound when it holds such a frame
-  among its successful ones (its efficiency is then NaN: undefined).  A NaN per-frame bound (σ
-  unknown) makes the group's bound NaN.
+  among its successful ones (its efficiency is then NaN: undefined).  A frame whose bound is NaN
+  (σ unknown for an LED it used) is left out of the bound and of the efficiency, and counted out
+  of ``n_bound_frames``.
 """
 from __future__ import annotations
 
@@ -71,7 +73,7 @@ METRIC_COLUMNS = ("n_frames", "n_ok", "n_no_estimate", "fail_rate", "fail_thresh
                   "rmse_eq2_x_m", "rmse_eq2_y_m", "rmse_eq2_z_m", "rmse_eq2_3d_m",
                   "mean_m", "median_m", "p90_m", "max_m", "median_time_ms",
                   "crlb_rmse_x_m", "crlb_rmse_y_m", "crlb_rmse_z_m", "crlb_rmse_3d_m",
-                  "crlb_rmse_3d_all_m", "efficiency", "bias_rmse_3d_m")
+                  "crlb_rmse_3d_all_m", "efficiency", "n_bound_frames", "bias_rmse_3d_m")
 
 #: what :func:`metrics` adds where the scored frames say how many cut LEDs each held (``cut_leds``,
 #: :func:`cut_leds`): the frames holding one, and the success-only RMSE and the failure rate over
@@ -167,16 +169,21 @@ def _group_metrics(g: pd.DataFrame) -> dict[str, Any]:
     t = g["time_ms"].to_numpy(dtype=float) if "time_ms" in g else np.zeros(0)
     t = t[np.isfinite(t)]
     row["median_time_ms"] = float(np.median(t)) if t.size else float("nan")
+    # the bound over the good frames whose every used LED has a measured noise (a panel cut by the
+    # frame edge has none), and the efficiency against the RMSE over those same frames
+    known = ~np.isnan(good["crlb_rmse_3d_m"].to_numpy(dtype=float)) if "crlb_rmse_3d_m" in g else \
+        np.zeros(len(good), dtype=bool)
     for ax in ("x", "y", "z"):
         col = f"crlb_{ax}_m"
-        row[f"crlb_rmse_{ax}_m"] = _rms(good[col].to_numpy(dtype=float)) if col in g else float("nan")
+        row[f"crlb_rmse_{ax}_m"] = _rms(good[col].to_numpy(dtype=float)[known]) if col in g else float("nan")
     if "crlb_rmse_3d_m" in g:
-        row["crlb_rmse_3d_m"] = _rms(good["crlb_rmse_3d_m"].to_numpy(dtype=float))
+        row["crlb_rmse_3d_m"] = _rms(good["crlb_rmse_3d_m"].to_numpy(dtype=float)[known])
         allb = g["crlb_rmse_3d_m"].to_numpy(dtype=float)
         row["crlb_rmse_3d_all_m"] = _rms(allb[~np.isnan(allb)])
     else:
         row["crlb_rmse_3d_m"] = row["crlb_rmse_3d_all_m"] = float("nan")
-    b, r = row["crlb_rmse_3d_m"], row["rmse_3d_m"]
+    row["n_bound_frames"] = int(known.sum())
+    b, r = row["crlb_rmse_3d_m"], _rms(pe[known])
     # An infinite bound (a frame with < 3 LEDs that the solver still solved, with other information)
     # leaves the efficiency undefined, not zero.
     row["efficiency"] = float(b / r) if np.isfinite(b) and np.isfinite(r) and r > 0 else float("nan")

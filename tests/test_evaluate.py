@@ -119,6 +119,18 @@ def test_metrics_groups_columns_and_crlb_aggregate():
     assert a9["efficiency"] == pytest.approx(a9["crlb_rmse_3d_m"] / a9["rmse_3d_m"])
     assert ev.aggregate_crlb([0.004, 0.003]) == pytest.approx(a9["crlb_rmse_3d_m"])
 
+    assert a9["n_bound_frames"] == 2
+
+    # A good frame without a bound (an LED it used has no measured noise: a cut panel) is left out
+    # of the bound and of the RMSE the efficiency divides by, and out of n_bound_frames.
+    pf2 = pf.copy()
+    pf2.loc[(pf2.solver == "a") & (pf2.frame_id == "f91"), "crlb_rmse_3d_m"] = np.nan
+    b9 = ev.metrics(ev.score_frames(pf2)).set_index(["solver", "led_count"]).loc[("a", 9)]
+    assert b9["rmse_3d_m"] == pytest.approx(a9["rmse_3d_m"])
+    assert b9["crlb_rmse_3d_m"] == pytest.approx(0.004)
+    assert b9["efficiency"] == pytest.approx(0.004 / 0.01)
+    assert b9["n_bound_frames"] == 1
+
     mc = ev.metrics(ev.score_frames(pf), by=("solver", "captured_leds"))
     assert list(mc.columns[:2]) == ["solver", "captured_leds"]
     assert mc.groupby("solver")["n_frames"].sum().tolist() == [6, 6]

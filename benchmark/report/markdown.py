@@ -20,7 +20,8 @@ _SUMMARY_NOTE = (
     "A frame fails when the solver gives up, gives no estimate, or lands more than the threshold "
     "from the truth (a wrong root). CRLB_3D: the Cramér–Rao bound on the RMSE of a camera-only "
     "solver for the same frames, from the true geometry, the lens model and each blob's measured "
-    "centroid noise; efficiency = CRLB_3D / RMSE_3D. Bias: the position error that the detector's "
+    "centroid noise; efficiency = CRLB_3D / RMSE_3D, both over the frames bounded (every LED used has a "
+    "measured noise; a panel cut by the frame edge has none). Bias: the position error that the detector's "
     "bias alone causes (not in the bound). Time: median per frame.\n")
 
 

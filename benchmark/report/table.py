@@ -33,7 +33,8 @@ RANKING_NOTE = ("Ranked within each scene by RMSE_3D at the scene's largest LED 
                 "CRLB_3D is the Cramér–Rao bound on the position RMSE of an unbiased camera-only "
                 "solver for the same frames: the true camera and LED positions, the full 6-DoF pose, "
                 "and each blob's centroid noise (its 2×2 covariance) as the render measured it. "
-                "efficiency = CRLB_3D / RMSE_3D (1 is the physical limit). The bound leaves out "
+                "efficiency = CRLB_3D / RMSE_3D (1 is the physical limit), both over the frames whose "
+                "every LED used has a measured noise (a panel cut by the frame edge has none). The bound leaves out "
                 "what is not noise: the detector's bias (each blob's mean centroid is not the "
                 "projection of the LED's centre; 'bias' is the position error that alone causes) "
                 "and, on the realistic track, the calibration and survey errors of the camera and "
@@ -75,7 +76,8 @@ COLUMNS: dict[str, Column] = {c.key: c for c in (
     Column("rmse_3d_m", "RMSE_3D", "mm"), Column("rmse_eq2_3d_m", "RMSE_3D eq.2", "mm"),
     Column("n_no_estimate", "no estimate", "int"), Column("median_m", "median", "mm"), Column("p90_m", "p90", "mm"),
     Column("max_m", "max", "mm"), Column("crlb_rmse_3d_m", "CRLB_3D", "mm"),
-    Column("efficiency", "efficiency", "eff"), Column("bound_note", "bound", "text"),
+    Column("efficiency", "efficiency", "eff"), Column("n_bound_frames", "frames bounded", "int"),
+    Column("bound_note", "bound", "text"),
     Column("bias_rmse_3d_m", "bias", "mm"),
     Column("median_time_ms", "time (ms)", "ms"),
     Column("package_version", "version", "text"), Column("dataset_hash", "dataset", "hash"),
@@ -94,7 +96,7 @@ LEADERBOARD_KEYS = ("rank", "solver", "led_count", "rmse_3d_m", "rmse_x_m", "rms
 PAGE_KEYS = ("scene", *LEADERBOARD_KEYS)
 SUMMARY_METRICS = ("n_frames", "fail_rate", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m",
                    "p90_m", "max_m", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency",
-                   "bias_rmse_3d_m", "n_cut_frames", "rmse_3d_uncut_m", "n_mirror_frames",
+                   "n_bound_frames", "bias_rmse_3d_m", "n_cut_frames", "rmse_3d_uncut_m", "n_mirror_frames",
                    "rmse_3d_unmirrored_m", "median_time_ms")
 #: a scene's frames that hold a cut LED or a mirror image of one, and the results without them
 #: (:data:`benchmark.scoring.FRAME_SUBSETS`), where its metrics have them: the leaderboard's
