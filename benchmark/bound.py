@@ -25,7 +25,8 @@ it existed) falls back to one σ per LED count from the detections' residuals ag
 centres (:func:`centroid_sigma_by`), which includes the bias: ``sigma_source`` says which.
 
 Over a set of frames the bound aggregates like an RMSE, ``sqrt(mean(trace))`` (:func:`aggregate_crlb`),
-and ``efficiency = crlb_rmse_3d_m / rmse_3d_m`` (:func:`benchmark.evaluate.metrics`).
+and ``efficiency = crlb_rmse_3d_m / rmse_3d_m``, both over the frames whose every used LED has a
+measured noise (``n_bound_frames``; :func:`benchmark.evaluate.metrics`).
 """
 from __future__ import annotations
 
@@ -421,7 +422,7 @@ def bound_notes(table: pd.DataFrame) -> pd.Series:
 
 def efficiency_violations(results: str | Path = "results", sigmas: float = 3.0) -> list[str]:
     """Rows of ``results/*/metrics.csv`` where a camera-only solver beats the bound:
-    ``efficiency > 1 + sigmas · efficiency_se(n_ok)``.  Rows whose :func:`bound_note` is not
+    ``efficiency > 1 + sigmas · efficiency_se(n)``, n the frames it is over (``n_bound_frames``).  Rows whose :func:`bound_note` is not
     ``applies`` (the IMU, fluxes, a root rule) are marked, not checked.  One line per violation; [] when there is none."""
     out = []
     for path in sorted(Path(results).glob("*/metrics.csv")):
@@ -431,9 +432,10 @@ def efficiency_violations(results: str | Path = "results", sigmas: float = 3.0) 
         for r, note in zip(m.itertuples(index=False), bound_notes(m)):
             if note != BOUND_APPLIES:
                 continue
-            lim = 1.0 + sigmas * float(efficiency_se(r.n_ok))
+            n = int(getattr(r, "n_bound_frames", r.n_ok))     # the frames the efficiency is over
+            lim = 1.0 + sigmas * float(efficiency_se(n))
             if np.isfinite(r.efficiency) and r.efficiency > lim:
                 k = getattr(r, "led_count", "all")
                 out.append(f"{path}: {r.solver}, {k} LEDs: efficiency {r.efficiency:.3f} > "
-                           f"{lim:.3f} (1 + {sigmas:g} s.e., n_ok {r.n_ok})")
+                           f"{lim:.3f} (1 + {sigmas:g} s.e., over {n} frames)")
     return out

@@ -469,7 +469,8 @@ def blob_stats(xy: np.ndarray, centre: tuple[float, float]) -> dict:
 
 
 def pool_pose(rows_: list[dict]) -> list[dict]:
-    """A photo pipeline's rows of one pose with each LED's covariance pooled over the pose's
+    """The rows of one pose measured by plain exposures (a photo pipeline's, or panels') with each
+    LED's covariance pooled over the pose's
     frames: ``Σ (n_f − 1) S_f / Σ (n_f − 1)`` over the frames f that detected it (each frame keeps
     its own bias).  The frames of a pose see each LED from the same place through the same lens,
     so its blob is the same up to the stripes' phase and its neighbours' glow; pooling trades that

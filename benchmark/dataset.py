@@ -35,7 +35,7 @@ log = logging.getLogger("occbench")
 
 # The modules whose code decides a dataset's bytes (the evaluator, the report and the solvers do
 # not): a change to any of them makes a dataset's frames the work of another renderer.
-PRODUCER_MODULES = ("camera", "dataset", "errors_model", "geometry", "motion", "occ", "occluders",
+PRODUCER_MODULES = ("camera", "dataset", "errors_model", "geometry", "mirrors", "motion", "occ", "occluders",
                     "photometry", "pipeline", "proc", "realism", "scene", "seeds", "sensor", "shards",
                     "sensor_kernel", "textures", "render")
 PRODUCER_LIBRARIES = ("mitsuba", "drjit", "numpy", "opencv-python-headless", "isal")

@@ -555,7 +555,9 @@ def test_exposures_per_frame_give_each_led_its_degrees_of_freedom_over_the_pose(
 
 def test_frame_levels_are_what_a_detection_reports():
     """``detect.frame_levels`` (no blob measured) gives the levels and stripe axis that
-    ``detect(levels_out=...)`` gives: a synthetic striped frame, and one with no blob."""
+    ``detect(levels_out=...)`` gives: a synthetic striped frame, one with no blob, and one whose
+    background rises across it (a window-lit wall), where panels' noise (``shape_model='any'``)
+    comes from nearby pixels' differences, below the whole frame's MAD."""
     from benchmark.camera import Camera
     from benchmark.detect import DetectParams, detect, frame_levels
     from benchmark.geometry import LedMap
@@ -565,7 +567,9 @@ def test_frame_levels_are_what_a_detection_reports():
     a, _ = _striped(100.3, 120.6, ("ring", 0.0, 14.0), 8, 1.5)
     b, _ = _striped(220.7, 110.2, ("rect", 24.0, 24.0, 0.4), 8, 3.0)
     g = np.random.default_rng(3)
-    for blobs, img in ((True, 20 + 800 * (a + b) + g.normal(0, 3.0, a.shape)), (False, 20 + g.normal(0, 3.0, a.shape))):
+    wall = np.linspace(0.0, 60.0, a.shape[1])[None, :] * np.ones((a.shape[0], 1))
+    for blobs, img in ((True, 20 + 800 * (a + b) + g.normal(0, 3.0, a.shape)), (False, 20 + g.normal(0, 3.0, a.shape)),
+                       (True, 20 + wall + 800 * (a + b) + g.normal(0, 3.0, a.shape))):
         img = np.round(img).astype(np.uint16)
         for params in (DetectParams(), DetectParams(shape_model="any")):
             want: dict = {}

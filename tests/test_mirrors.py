@@ -129,7 +129,7 @@ def test_a_board_dumps_and_loads_back():
 # ----------------------------------------------------------------------------- the evaluator
 def test_metrics_without_the_mirror_frames_by_hand():
     """Five frames of one solver; frames 1 and 3 show a mirror image (2 and 1 of them), frame 3 also
-    a cut LED; frame 4 failed (a wrong root).  PE 0.01, 0.03, 0.02, 0.40, 0.02 m.
+    a cut LED; frame 4 failed (a wrong root).  PE 0.01, 0.03, 0.02, 0.02, 0.40 m.
     Without the mirror frames (0, 2, 4): RMSE over 0 and 2 = sqrt((0.01² + 0.02²) / 2) = 0.015811 m,
     fail rate 1/3; without the cut one (0, 1, 2, 4): sqrt((0.01² + 0.03² + 0.02²) / 3) = 0.021602 m,
     1/4."""

@@ -218,6 +218,22 @@ def test_a_linear_fixture_is_one_blob_at_any_yaw(period):
     assert split_disk >= 6
 
 
+def test_unmodulated_panels_a_side_apart_stay_two_blobs():
+    """Two steady 50 px panels, 50 px apart (a 1.2 m grid of 0.6 m panels), on a map without
+    frequencies: the longest dark stripe is unknown, and the merging reaches half a piece's side
+    (with the stripes' reach unbounded, 1.2 sides + 2 px, they merged into one; now half a side)."""
+    from benchmark.detect import DetectParams
+    full = np.zeros((H, W))
+    for cx in (100.0, 200.0):
+        (y0, x0), cov = coverage(cx, 200.0, 50.0, 50.0, np.radians(10.0))
+        full[y0:y0 + cov.shape[0], x0:x0 + cov.shape[1]] += cov
+    img = 20.0 + 600.0 * full + np.random.default_rng(3).normal(0.0, 2.0, full.shape)
+    steady = LedMap(np.arange(2), np.zeros((2, 3)), np.full(2, 0.4), np.zeros(2))
+    d = D.detect(img, CAM, steady, black_level=20.0, mode="oracle",
+                 expected={0: (100.0, 200.0), 1: (200.0, 200.0)}, params=DetectParams(shape_model="any"))
+    assert len(d) == 2 and sorted(d.led_id.tolist()) == [0, 1], len(d)
+
+
 # ------------------------------------------------------------------- the preset, rendered
 def footprint(scene, cam, pose, i, n=60):
     """LED i's outline in the image (4n points through the lens)."""

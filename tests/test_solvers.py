@@ -298,7 +298,7 @@ def test_rss_ranges_from_the_fixtures_diffuser_profile():
         assert e.ok and np.linalg.norm(e.position_m - C) < 1e-6, (k, e.info)
         o = _table_observation(cam, C, R, vis, leds)
         lamb = s.solve(Observation("l", o.detections, cam, LEDS, None, None, o.photometric))
-        assert not lamb.ok or np.linalg.norm(lamb.position_m - C) > 0.01, k
+        assert not lamb.ok or np.linalg.norm(lamb.position_m - C) > 0.2, k      # 0.29-0.47 m
 
 
 def test_radiant_intensity_is_what_the_renderer_emits():
@@ -318,6 +318,12 @@ def test_radiant_intensity_is_what_the_renderer_emits():
     np.testing.assert_allclose(radiant_intensity(800.0, cos_phi, prof),
                                shape_radiance(800.0, panel, diff) * panel.area_m2 * t
                                / PANEL_TABLE["relative_intensity"][0], rtol=1e-12)
+    # and independently: the intensity over the hemisphere, 2π ∫ I(θ) sin θ dθ, is the flux Φ / K
+    from benchmark.photometry import LUMINOUS_EFFICACY_LM_PER_W as K
+    th = np.linspace(0.0, np.pi / 2, 200001)
+    for p in (None, prof):
+        I = radiant_intensity(800.0, np.cos(th), p) * np.sin(th)
+        assert 2 * np.pi * np.sum((I[1:] + I[:-1]) / 2 * np.diff(th)) == pytest.approx(800.0 / K, rel=1e-8)
 
 
 # ------------------------------------------------------------------------- mislabelled LED

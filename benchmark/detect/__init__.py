@@ -129,12 +129,7 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     if mode == "decoded":
         check_decode_inputs(row_time, leds, modulation)
     aspect = camera.fy / camera.fx
-    fr = prepare(image_dn, black_level, saturation_dn, fast, params, aspect)
-    if levels is not None and not fr.photo:          # a crop, detected as its whole frame is
-        use_levels(fr, levels, params)
-    elif params.shape_model != "disk":               # (a crop's levels hold its frame's already)
-        from .shapes import steady_noise
-        steady_noise(fr, params)
+    fr = _frame(image_dn, black_level, saturation_dn, fast, params, aspect, levels)
     if levels_out is not None and not fr.photo:
         levels_out.update(background=fr.bg, sigma=fr.sigma_px, peak=fr.peak)
     if fr.empty:
@@ -159,6 +154,20 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     return _detections(found, ids, conf, fhz, cut, fsig)
 
 
+def _frame(image_dn, black_level, saturation_dn, fast, params: DetectParams, aspect: float, levels):
+    """The prepared frame with its background, noise and threshold, as every entry point must set
+    them: a crop's from its whole frame's ``levels``; else this image's, and for fixtures that are
+    not disks the noise from nearby pixels' differences where that is lower (a lit wall beside a
+    dark ceiling widens the whole frame's MAD; a crop's levels hold its frame's already)."""
+    fr = prepare(image_dn, black_level, saturation_dn, fast, params, aspect)
+    if levels is not None and not fr.photo:
+        use_levels(fr, levels, params)
+    elif params.shape_model != "disk":
+        from .shapes import steady_noise
+        steady_noise(fr, params)
+    return fr
+
+
 def frame_levels(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: float = 0.0,
                  saturation_dn: float | None = None, row_time_s: float | None = None,
                  params: DetectParams = DEFAULT_PARAMS, **_ignored) -> dict:
@@ -169,7 +178,7 @@ def frame_levels(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_le
     :func:`detect`'s keywords, so that one set of them serves both."""
     row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
     aspect = camera.fy / camera.fx
-    fr = prepare(image_dn, black_level, saturation_dn, True, params, aspect)
+    fr = _frame(image_dn, black_level, saturation_dn, True, params, aspect, None)
     out: dict = {} if fr.photo else dict(background=fr.bg, sigma=fr.sigma_px, peak=fr.peak)
     if fr.empty:
         return out
@@ -194,9 +203,7 @@ def line_centres(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_le
     from .shapes import line_centroid
     row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
     aspect = camera.fy / camera.fx
-    fr = prepare(image_dn, black_level, saturation_dn, True, params, aspect)
-    if levels is not None and not fr.photo:
-        use_levels(fr, levels, params)
+    fr = _frame(image_dn, black_level, saturation_dn, True, params, aspect, levels)
     crops = [] if fr.empty else crop_blobs(fr, find_blobs(fr, aspect, max_stripe_gap(leds, row_time), params))
     if not crops:
         return Detections.empty()

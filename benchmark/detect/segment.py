@@ -177,7 +177,8 @@ def _merge_near(labels: np.ndarray, stats: np.ndarray, comp: np.ndarray,
     outline, whose pieces' boxes reach into the next panel's, and a linear fixture, cut along its
     length into many bands (askew, into bands that share no line along the stripes), have no
     disk-sized union.  Pieces merge, transitively, where a pixel of one lies within
-    ``max_gap_lines`` + 1 (the longest dark stripe) and 1.2 times its larger side + 2 px of a
+    ``max_gap_lines`` + 1 (the longest dark stripe) and 1.2 times its larger side + 2 px (half
+    that side + 2 px where the map gives no frequency, hence no longest stripe) of a
     pixel of the other (Chebyshev distance, as the bands of a fixture askew face each other
     across a corner): the pieces of one fixture are never farther apart than a dark stripe,
     separate fixtures are (a 1.2 m grid of panels leaves ~0.6 m between them)."""
@@ -193,10 +194,13 @@ def _merge_near(labels: np.ndarray, stats: np.ndarray, comp: np.ndarray,
     index = np.full(int(labels.max()) + 1, -1)
     index[comp] = np.arange(n)
     lim = np.inf if max_gap_lines is None else max_gap_lines + 1
+    # without a frequency (OOK, or none) the longest dark stripe is unknown: half the piece's
+    # larger side bridges a panel's own stripes but not the gap to its neighbour in a grid
+    side = 0.5 if max_gap_lines is None else 1.2
     H, W = labels.shape
     for k in range(n):
         x, y, w, h = (int(q) for q in stats[k, :4])
-        r = int(min(lim, 1.2 * max(w, h) + 2))
+        r = int(min(lim, side * max(w, h) + 2))
         x0, y0, x1, y1 = max(x - r, 0), max(y - r, 0), min(x + w + r, W), min(y + h + r, H)
         sub = labels[y0:y1, x0:x1]
         near = cv2.dilate((sub == comp[k]).view(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8))
