@@ -293,8 +293,28 @@ def frame_bound_tables(camera: Camera, truth: pd.DataFrame, used_leds: pd.DataFr
     return pd.DataFrame(rows, columns=BOUND_COLUMNS)
 
 
+#: whole blobs with an id from which every built-in solver leaves a frame's cut blobs out (the
+#: default ``truncated='spare'`` of ``solvers._common.prepare``; the most any needs is 4)
+SPARE_CUT_LEDS = 4
+
+
+def whole_where_enough(detections: pd.DataFrame) -> pd.DataFrame:
+    """The detections with an id that a camera-only solver uses under the default policy for
+    blobs cut by the frame edge: a frame's cut blobs left out where :data:`SPARE_CUT_LEDS` whole
+    ones remain (the noise table has no rows for cut blobs, so such a frame gets a bound from its
+    whole ones; a frame with fewer keeps them, and its bound is unknown)."""
+    d = detections[detections["led_id"] >= 0]
+    if "truncated" not in d or not len(d):
+        return d
+    cut = d["truncated"].astype(bool).to_numpy()
+    whole = d[~cut].groupby("frame_id")["led_id"].nunique()
+    enough = d["frame_id"].map(whole).fillna(0).to_numpy() >= SPARE_CUT_LEDS
+    return d[~(cut & enough)]
+
+
 def frame_bound(ds, detections: pd.DataFrame) -> pd.DataFrame:
-    """The bound of each frame of dataset ``ds`` for the LEDs ``detections`` captured with an id:
+    """The bound of each frame of dataset ``ds`` for the LEDs ``detections`` captured with an id
+    (without its cut blobs where enough whole ones remain: :func:`whole_where_enough`):
     from ``truth/centroid_noise.csv`` (:func:`frame_bound_tables`), or where the dataset has none
     (rendered before it existed) from the residual σ per LED count (:func:`frame_crlb`;
     ``bias_rmse_3d_m`` NaN, ``sigma_source`` ``residuals``, and a warning says so).  The world as
@@ -308,7 +328,7 @@ def frame_bound(ds, detections: pd.DataFrame) -> pd.DataFrame:
     camera, leds = ds.truth_camera(), ds.truth_leds()
     noise = centroid_noise.read_table(ds)
     if noise is not None:
-        return frame_bound_tables(camera, gt, detections, leds, noise, led_pixels)
+        return frame_bound_tables(camera, gt, whole_where_enough(detections), leds, noise, led_pixels)
     logging.getLogger("occbench").warning(
         "%s: no %s (rendered before it existed): the bound uses one residual σ per LED count, "
         "which includes each blob's bias; `occbench render %s` measures it", ds.root,

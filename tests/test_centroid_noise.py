@@ -576,3 +576,17 @@ def test_frame_levels_are_what_a_detection_reports():
             detect(img, cam, leds, black_level=20, levels_out=want, params=params, mode="oracle", expected={})
             assert frame_levels(img, cam, leds, black_level=20, params=params, mode="oracle") == want
             assert ("axis" in want) == blobs and {"background", "sigma", "peak"} <= set(want)
+
+
+def test_the_bound_leaves_cut_blobs_out_where_every_solver_does():
+    """A frame with 4 whole blobs and a cut one: the bound's LEDs are the 4 whole ones (every
+    built-in solver then leaves the cut one out); with 3 whole ones the cut one stays (a 4-LED
+    solver uses it, and its noise is unknown: the frame's bound is NaN); blobs without id never."""
+    from benchmark.bound import SPARE_CUT_LEDS, whole_where_enough
+    assert SPARE_CUT_LEDS == 4
+    det = pd.DataFrame({"frame_id": [0] * 6 + [1] * 4, "led_id": [0, 1, 2, 3, 4, -1, 0, 1, 2, 3],
+                        "truncated": [0, 0, 0, 0, 1, 0, 0, 0, 0, 1]})
+    got = whole_where_enough(det)
+    assert got[got.frame_id == 0].led_id.tolist() == [0, 1, 2, 3]
+    assert got[got.frame_id == 1].led_id.tolist() == [0, 1, 2, 3]
+    assert whole_where_enough(det.drop(columns="truncated")).led_id.tolist() == [0, 1, 2, 3, 4, 0, 1, 2, 3]
