@@ -18,8 +18,8 @@
 # - the camera: the front camera is the one that faces the ceiling while the user looks at the
 #   screen; the widest front camera of its generation (the Pixel 3's wide one, 97 degrees
 #   diagonal: cameras/pixel-3-front-wide.yaml; read raw, as an OCC app would, and because a
-#   JPEG frame's centroid-noise table takes 200 exposures: 250 of the 283 s of one pose), because a 1.2 m grid seen from hand
-#   height is sparse.  Whole panels in view (benchmark.geometry.visible; tests/test_office_panels.py):
+#   JPEG frame's centroid-noise table needs plain exposures, about 4 times the render's cost),
+#   because a 1.2 m grid seen from hand height is sparse.  Whole panels in view (benchmark.geometry.visible; tests/test_office_panels.py):
 #   over these 20 poses 2.85 on average, 60 % of the frames with 3 or more; over 200 poses 2.9 and
 #   62 %, against 2.0 and 27 % with sm-j730gm-front (88 degrees), 2.0 and 28 % under a 2.7 m
 #   ceiling, and 7 % in the first draft (a 6 x 4.8 x 2.8 m room with the panels in its middle,
