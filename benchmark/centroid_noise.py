@@ -400,11 +400,12 @@ def control_pool(cvs: Sequence[dict]) -> list[dict]:
     mean of ``xy − pred − c0``, minus the projected centre.  A frame that detected the LED in
     fewer than 2 or :data:`MIN_DETECTED` of its exposures, or an LED with fewer than 2 degrees
     of freedom over the pose: NaN rows."""
-    acc, dof, offs, good = np.zeros((2, 2)), 0, [], []
+    acc, dof, offs, good, ns = np.zeros((2, 2)), 0, [], [], []
     for cv in cvs:
         x, p = cv["xy"], cv["pred"]
         ok = np.isfinite(x).all(axis=1) & np.isfinite(p).all(axis=1)
         n = int(ok.sum())
+        ns.append(n)
         good.append(n >= max(2, MIN_DETECTED * len(x)) and bool(np.all(np.isfinite(cv["cov"])))
                     and bool(np.all(np.isfinite(cv["c0"]))))
         if good[-1]:
@@ -413,8 +414,7 @@ def control_pool(cvs: Sequence[dict]) -> list[dict]:
             offs.append(x[ok] - p[ok] - cv["c0"])
     off = np.concatenate(offs).mean(axis=0) if offs else np.full(2, np.nan)
     out = []
-    for cv, g in zip(cvs, good):
-        n = int((np.isfinite(cv["xy"]).all(axis=1) & np.isfinite(cv["pred"]).all(axis=1)).sum())
+    for cv, g, n in zip(cvs, good, ns):
         if not g or dof < 2:
             out.append({**_NAN_ROW, "n_exposures": n})
             continue

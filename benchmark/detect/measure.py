@@ -323,11 +323,16 @@ def _line_profile(I, sat, fit: DiskFit, axis: int, edge: bool, pieces: int, para
     gs = prof[sel]
     striped = False
     if gs.size >= 2 and np.max(gs) > 0:
-        w_ = wts[sel]
-        mean = np.sum(w_ * gs) / np.sum(w_)
-        sd = math.sqrt(np.sum(w_ * (gs - mean) ** 2) / np.sum(w_))
+        mean, sd = weighted_spread(gs, wts[sel])
         striped = (sd / max(mean, 1e-30) > params.stripe_min_variation) or pieces > 1
     return striped, prof, dec_w
+
+
+def weighted_spread(g: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """(mean, standard deviation) of line gains ``g`` weighted by ``w``: how much a blob's lines
+    vary, the test of whether it is striped (disks here, other fixtures in ``shapes``)."""
+    mean = np.sum(w * g) / np.sum(w)
+    return mean, math.sqrt(np.sum(w * (g - mean) ** 2) / np.sum(w))
 
 
 def measure_blobs(fr: Frame, crops: list[Crop], sat_level: float, aspect: float, fast: bool,

@@ -31,9 +31,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from .background import diff_sigma
+from .background import diff_sigma, use_levels
 from .diskfit import line_weights
-from .measure import Measured, prepare_blob
+from .measure import Measured, prepare_blob, weighted_spread
 from .params import DetectParams
 
 DARK = 0.25        # a line below this fraction of the brightest line's gain is in a dark stripe
@@ -125,9 +125,8 @@ def _varies(gains: np.ndarray, wts: np.ndarray, rel: float) -> bool:
     sel = wts > 0
     if sel.sum() < 2:
         return False
-    g, w = gains[sel], wts[sel]
-    mean = float(np.sum(w * g) / np.sum(w))
-    return mean > 0 and float(np.sqrt(np.sum(w * (g - mean) ** 2) / np.sum(w))) > rel * mean
+    mean, sd = weighted_spread(gains[sel], wts[sel])
+    return mean > 0 and sd > rel * mean
 
 
 def steady_noise(fr, params: DetectParams) -> None:
@@ -139,7 +138,5 @@ def steady_noise(fr, params: DetectParams) -> None:
         return
     sigma = diff_sigma(fr.img)
     if 0 < sigma < fr.sigma_px:
-        fr.sigma_px = sigma
-        fr.thr = fr.bg + max(params.k_sigma * sigma, params.rel_threshold * (fr.peak - fr.bg))
-        fr.peak_min = fr.bg + params.peak_factor * (fr.thr - fr.bg)
+        use_levels(fr, {"background": fr.bg, "sigma": sigma, "peak": fr.peak}, params)
         fr.seg = fr.img
