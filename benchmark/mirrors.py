@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Camera, world_to_camera
-from .occluders import RIM_RAYS, Box, _rot, blocked, primitives
+from .occluders import Box, _rot, blocked, led_points, primitives
 
 EPS_M = 1e-6           # how far short of a surface a ray is stopped, so that it does not hit it
 
@@ -82,14 +82,6 @@ def mirrors(scene) -> list[Mirror]:
     return out
 
 
-def _led_points(leds) -> np.ndarray:
-    """(N, 1 + RIM_RAYS, 3): each LED's centre and points on its rim (its disk faces down)."""
-    t = np.linspace(0, 2 * np.pi, RIM_RAYS, endpoint=False)
-    ring = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1)
-    return np.concatenate([leds.positions[:, None, :],
-                           leds.positions[:, None, :] + leds.radius_m[:, None, None] * ring[None]], axis=1)
-
-
 def _seen(cam: Camera, pose, mir: Mirror, P: np.ndarray, prims: list, normals) -> np.ndarray:
     """(N, k): whether each point ``P`` (N, k, 3) of each LED is seen in ``mir`` from ``pose``."""
     C = np.asarray(pose.C, dtype=float)
@@ -125,7 +117,7 @@ def images_in_view(scene, cam: Camera, pose, leds, mirrors_: list[Mirror] | None
     if not mirrors_ or len(leds) == 0:
         return []
     prims = primitives(scene.room.furniture, scene.room.size_m)
-    P = _led_points(leds)
+    P = led_points(leds)
     best: dict[tuple[int, str], tuple[int, Mirror, np.ndarray]] = {}   # (LED, surface): its best face
     for mir in mirrors_:
         seen = _seen(cam, pose, mir, P, prims, leds.normals)

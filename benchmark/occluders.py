@@ -187,12 +187,17 @@ def occluded(scene, pose, leds) -> np.ndarray:
     prims = primitives(scene.room.furniture, scene.room.size_m)
     if not prims or n == 0:
         return np.zeros(n, dtype=bool)
-    t = np.linspace(0, 2 * np.pi, RIM_RAYS, endpoint=False)
-    ring = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1)     # the disks face down
-    pts = np.concatenate([leds.positions[:, None, :],
-                          leds.positions[:, None, :] + leds.radius_m[:, None, None] * ring[None]], axis=1)
-    hit = blocked(pose.C, pts.reshape(-1, 3), prims).reshape(n, RIM_RAYS + 1)
+    hit = blocked(pose.C, led_points(leds).reshape(-1, 3), prims).reshape(n, RIM_RAYS + 1)
     return hit.any(axis=1)
+
+
+def led_points(leds) -> np.ndarray:
+    """(N, 1 + RIM_RAYS, 3): each LED's centre and points on its rim (the disk that holds the
+    fixture, facing down): the points whose rays are cast to it."""
+    t = np.linspace(0, 2 * np.pi, RIM_RAYS, endpoint=False)
+    ring = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1)
+    return np.concatenate([leds.positions[:, None, :],
+                           leds.positions[:, None, :] + leds.radius_m[:, None, None] * ring[None]], axis=1)
 
 
 # ------------------------------------------------------------------------------------- Mitsuba
