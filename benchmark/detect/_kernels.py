@@ -103,6 +103,106 @@ def pixel_residuals(cov, g, base, with_base, line, v, unsat, satl, out):
                 out[j, i] = r if (r <= 0.0 or r != r) else 0.0
 
 
+@nb.njit(cache=True, error_model="numpy")
+def ellipse_rows(P):
+    """(a, b, cos φ, sin φ) of each parameter vector (u, v, log a, log b, φ, ...) of P (k, ≥5),
+    by the C library's exp, cos and sin as Python's math module calls them (the same numbers)."""
+    k = P.shape[0]
+    a, b, c, s = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    for j in range(k):
+        a[j] = math.exp(P[j, 2])
+        b[j] = math.exp(P[j, 3])
+        c[j] = math.cos(P[j, 4])
+        s[j] = math.sin(P[j, 4])
+    return a, b, c, s
+
+
+@nb.njit(inline="always")
+def _max0(x, y):
+    # np.maximum(x, y): NaN wins
+    return x if (x > y or x != x) else y
+
+
+@nb.njit(cache=True, error_model="numpy")
+def line_gains(P, num, den, sc, sat_line, has_sat, offsets, n1, sv):
+    """Each line's gain (k, n_lines) and, with ``offsets``, base (else zeros) from the sums of
+    :func:`line_sums`: g = Σ v·c / Σ c_u·c (clamped at 0); a line with clipped pixels takes the
+    shared gain exp(P[:, 5]); with ``offsets`` each line's least squares of v ≈ g·c + b over its
+    unclipped pixels.  The arithmetic of numpy's ``where`` expressions, element by element."""
+    k, n_lines = num.shape
+    g = np.zeros((k, n_lines))
+    base = np.zeros((k, n_lines))
+    for j in range(k):
+        G = math.exp(P[j, 5]) if has_sat else 0.0
+        for ln in range(n_lines):
+            if not offsets:
+                gl = num[j, ln] / _max0(den[j, ln], 1e-9) if den[j, ln] > 1e-9 else 0.0
+            else:
+                nd = n1[ln] * den[j, ln]
+                det = nd - sc[j, ln] * sc[j, ln]
+                if det > 1e-9 * _max0(nd, 1e-30):
+                    gl = (n1[ln] * num[j, ln] - sc[j, ln] * sv[ln]) / det
+                else:
+                    gl = 0.0
+            if has_sat and sat_line[ln]:
+                gl = G
+            gl = _max0(gl, 0.0)
+            g[j, ln] = gl
+            if offsets:
+                base[j, ln] = (sv[ln] - gl * sc[j, ln]) / _max0(n1[ln], 1e-30) if n1[ln] > 0 else 0.0
+    return g, base
+
+
+@nb.njit(cache=True, error_model="numpy")
+def residual_rows(P, cov, line, n_lines, v, v_unsat, unsat, satl, sat_line, has_sat, offsets,
+                  n1, sv, log_aspect, prior_w):
+    """The disk model's residuals (k, n + 1) of the k parameter vectors of P given their
+    coverages (k, n): :func:`line_sums`, :func:`line_gains` and :func:`pixel_residuals` in one
+    pass, and last the weak prior on the axis ratio (see
+    :meth:`benchmark.detect.diskfit._DiskModel.residuals`)."""
+    k, n = cov.shape
+    num, den, sc = line_sums(cov, line, n_lines, v_unsat, unsat)
+    g, base = line_gains(P, num, den, sc, sat_line, has_sat, offsets, n1, sv)
+    out = np.empty((k, n + 1))
+    pixel_residuals(cov, g, base, offsets, line, v, unsat, satl, out)
+    for j in range(k):
+        want = log_aspect if abs(math.cos(P[j, 4])) >= abs(math.sin(P[j, 4])) else -log_aspect
+        out[j, n] = prior_w * ((P[j, 3] - P[j, 2]) - want)
+    return out
+
+
+@nb.njit(cache=True, error_model="numpy")
+def jac_rows(P, first, cov0, d0, reach, xs, ys, line, n_lines, v, v_unsat, unsat, satl, sat_line,
+             has_sat, offsets, n1, sv, log_aspect, prior_w):
+    """:func:`residual_rows` of ``P[first:]`` (P: the base vector, then one step of each
+    parameter) where the base point's coverage ``cov0`` and signed distances ``d0`` (n,) are
+    known: the steps' coverage is evaluated again only on the pixels within ``reach`` of the
+    base point's edge (the others keep exactly 0 or 1), or on all pixels where that band holds
+    most of them or a distance is not finite."""
+    n = xs.shape[0]
+    nb, finite = 0, True
+    for i in range(n):
+        finite = finite and np.isfinite(d0[i])
+        nb += abs(d0[i]) < reach
+    Q = np.ascontiguousarray(P[first:])
+    if nb > 0.7 * n or not finite:
+        a, b, c, s = ellipse_rows(Q)
+        cov = coverage(Q[:, 0].copy(), Q[:, 1].copy(), a, b, c, s, xs, ys)[0]
+    else:
+        bi = np.flatnonzero(np.abs(d0) < reach)
+        S = np.ascontiguousarray(P[1:])
+        a, b, c, s = ellipse_rows(S)
+        cb = coverage(S[:, 0].copy(), S[:, 1].copy(), a, b, c, s, xs[bi], ys[bi])[0]
+        cov = np.empty((Q.shape[0], n))
+        for j in range(Q.shape[0]):
+            cov[j, :] = cov0
+        for j in range(S.shape[0]):
+            for t in range(bi.shape[0]):
+                cov[1 - first + j, bi[t]] = cb[j, t]
+    return residual_rows(Q, cov, line, n_lines, v, v_unsat, unsat, satl, sat_line, has_sat,
+                         offsets, n1, sv, log_aspect, prior_w)
+
+
 # ------------------------------------------------------------- a photo's opening (opening.py)
 _F32_2 = types.Array(types.float32, 2, "C", readonly=True)
 

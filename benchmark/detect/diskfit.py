@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, leastsq
 
 from . import _kernels as _k
 from .params import DEFAULT_PARAMS
@@ -49,10 +49,8 @@ def coverage_rows(P, xs, ys, with_d: bool = False):
     """:func:`coverage` for each row of P (k, ≥5) at once: (k, N) (and the signed distances:
     ``d = (ρ − 1) / |∇ρ|``, ρ the pixel's elliptical radius, so ``clip(½ − d, 0, 1)``; the
     loop is :func:`benchmark.detect._kernels.coverage`)."""
-    P = np.asarray(P, dtype=float)
-    col = lambda f: np.array([f(q) for q in P])      # noqa: E731 (Python's math, row by row)
-    a, b = col(lambda q: math.exp(q[2])), col(lambda q: math.exp(q[3]))
-    c, s = col(lambda q: math.cos(q[4])), col(lambda q: math.sin(q[4]))
+    P = np.ascontiguousarray(P, dtype=float)
+    a, b, c, s = _k.ellipse_rows(P)
     xs, ys = np.broadcast_arrays(np.asarray(xs, dtype=float), np.asarray(ys, dtype=float))
     cov, d = _k.coverage(np.ascontiguousarray(P[:, 0]), np.ascontiguousarray(P[:, 1]), a, b, c, s,
                          np.ascontiguousarray(xs).ravel(), np.ascontiguousarray(ys).ravel())
@@ -95,49 +93,40 @@ class _DiskModel:
         self.v_unsat = np.where(self.unsat, self.v, 0.0)
         self.any_sat = bool(sats.any())
         self.offsets = offsets
+        self.n1 = self.sv = np.zeros(0)
         if offsets:
             self.n1 = np.bincount(line, weights=self.unsat.astype(float), minlength=n_lines)
             self.sv = np.bincount(line, weights=self.v_unsat, minlength=n_lines)
         self.last = {}                 # the coverage of the last single evaluation (for jac)
+        self.last_jac: tuple = (None, None)
 
     def _gains(self, P, num, den, sc):
         """Each line's gain (k, n_lines) and, with ``offsets``, base (else None), from the sums
-        of :func:`~benchmark.detect._kernels.line_sums`."""
-        G = np.array([math.exp(q[5]) for q in P])[:, None] if self.has_sat else None
-        if not self.offsets:
-            g = np.where(den > 1e-9, num / np.maximum(den, 1e-9), 0.0)
-            if self.has_sat:
-                g = np.where(self.sat_line[None, :], G, g)
-            return np.maximum(g, 0.0), None
-        # per line, least squares of v ≈ g·c + b over its unsaturated pixels
-        n1, sv = self.n1, self.sv
-        det = n1 * den - sc * sc
-        well = det > 1e-9 * np.maximum(n1 * den, 1e-30)
-        g = np.where(well, (n1 * num - sc * sv) / np.where(well, det, 1.0), 0.0)
-        if self.has_sat:
-            g = np.where(self.sat_line[None, :], G, g)
-        g = np.maximum(g, 0.0)
-        b = np.where(n1 > 0, (sv - g * sc) / np.maximum(n1, 1e-30), 0.0)
-        return g, b
+        of :func:`~benchmark.detect._kernels.line_sums` (:func:`~benchmark.detect._kernels.line_gains`)."""
+        g, b = _k.line_gains(np.ascontiguousarray(P, dtype=float), num, den, sc, self.sat_line,
+                             self.has_sat, self.offsets, self.n1, self.sv)
+        return g, (b if self.offsets else None)
 
     def residuals(self, P, cov):
         """Residuals of k parameter vectors (rows of P) given their coverages: (k, n_pix + 1),
         each row equal to what one vector alone gives (the same elementwise operations, the same
-        sums)."""
-        n_pix = self.n_pix
-        cov = np.ascontiguousarray(cov)
-        g, b = self._gains(P, *_k.line_sums(cov, self.line, self.n_lines, self.v_unsat, self.unsat))
-        out = np.empty((len(P), n_pix + 1))
-        _k.pixel_residuals(cov, g, g if b is None else b, b is not None, self.line, self.v,
-                           self.unsat, self.satl, out)
-        # a weak prior for nearly degenerate blobs: the axis ratio of a fronto-parallel disk (fy/fx)
-        for j, q in enumerate(P):
-            want = self.log_aspect if abs(math.cos(q[4])) >= abs(math.sin(q[4])) else -self.log_aspect
-            out[j, n_pix] = self.prior_w * ((q[3] - q[2]) - want)
-        return out
+        sums): each pixel's under its line's gain, and last a weak prior for nearly degenerate
+        blobs, the axis ratio of a fronto-parallel disk (fy/fx)
+        (:func:`~benchmark.detect._kernels.residual_rows`)."""
+        return _k.residual_rows(np.ascontiguousarray(P, dtype=float), np.ascontiguousarray(cov),
+                                *self._arrays())
+
+    def _arrays(self) -> tuple:
+        """What the compiled residuals (:func:`~benchmark.detect._kernels.residual_rows`) take of
+        the model, after the parameters and coverages."""
+        return (self.line, self.n_lines, self.v, self.v_unsat, self.unsat, self.satl, self.sat_line,
+                self.has_sat, self.offsets, self.n1, self.sv, self.log_aspect, self.prior_w)
 
     def resid(self, p):
         P = np.asarray(p, dtype=float)[None, :]
+        hit = self.last.get(P.tobytes())
+        if hit is not None:          # (leastsq checks the start point before MINPACK starts there)
+            return hit[2].copy()
         cov, d = coverage_rows(P, self.xs, self.ys, with_d=True)
         r = self.residuals(P, cov)[0]
         self.last.clear()
@@ -148,6 +137,8 @@ class _DiskModel:
         # forward differences with the steps of scipy's '2-point' scheme at diff_step=1e-4, all
         # perturbed vectors evaluated in one batch
         p = np.asarray(p, dtype=float)
+        if self.last_jac[0] == p.tobytes():      # (the start point: checked, then started from)
+            return self.last_jac[1]
         sign = (p >= 0).astype(float) * 2 - 1
         h = 1e-4 * sign * np.abs(p)
         h = np.where((p + h) - p == 0, _EPS_2POINT * sign * np.maximum(1.0, np.abs(p)), h)
@@ -168,19 +159,13 @@ class _DiskModel:
         reach = math.hypot(self.w, self.h_img) + math.hypot(p[0], p[1])
         shift = (abs(h[0]) + abs(h[1]) + reach * (abs(math.expm1(h[2])) + abs(math.expm1(h[3]))
                                                   + abs(h[4])))
-        band = np.abs(d0[0]) < 1.5 + 4.0 * shift
-        nb = int(band.sum())
-        if nb > 0.7 * self.n_pix or not np.all(np.isfinite(d0)):
-            R = self.residuals(P[first:], coverage_rows(P[first:], self.xs, self.ys))
-        else:
-            bi = np.nonzero(band)[0]
-            cov = np.repeat(cov0, len(P) - first, axis=0)
-            cov[1 - first:, bi] = coverage_rows(P[1:], self.xs[bi], self.ys[bi])
-            R = self.residuals(P[first:], cov)
+        R = _k.jac_rows(P, first, cov0[0], d0[0], 1.5 + 4.0 * shift, self.xs, self.ys, *self._arrays())
         if R0 is None:
             R0, R = R[0], R[1:]
         dx = (p + h) - p
-        return ((R - R0) / dx[:, None]).T
+        J = ((R - R0) / dx[:, None]).T
+        self.last_jac = (p.tobytes(), J)
+        return J
 
 
 def _solve(model: _DiskModel, init: tuple, batched: bool, tol: float):
@@ -193,9 +178,17 @@ def _solve(model: _DiskModel, init: tuple, batched: bool, tol: float):
         xs_.append(0.1)
     p0 = np.array(p0, dtype=float)
     try:
-        sol = least_squares(model.resid, p0, jac=model.jac if batched else "2-point", method="lm",
-                            x_scale=np.array(xs_), diff_step=1e-4, max_nfev=400, ftol=tol, xtol=tol)
-        return sol.x, sol.fun, bool(sol.status >= 0)   # 0: evaluation budget spent; the sanity check decides
+        if not batched:       # the yardstick: scipy's own finite differences
+            sol = least_squares(model.resid, p0, jac="2-point", method="lm", x_scale=np.array(xs_),
+                                diff_step=1e-4, max_nfev=400, ftol=tol, xtol=tol)
+            return sol.x, sol.fun, bool(sol.status >= 0)   # 0: budget spent; the sanity check decides
+        # MINPACK's lmder as least_squares(method="lm") calls it, the same arguments, the same
+        # steps, the same numbers, without its wrappers and its closing Jacobian (a fifth of a
+        # photo's fits' time)
+        x, _, info, _, ier = leastsq(model.resid, p0, Dfun=model.jac, full_output=True, ftol=tol,
+                                     xtol=tol, gtol=1e-8, maxfev=400, factor=100.0,
+                                     diag=1.0 / np.array(xs_))
+        return x, info["fvec"], ier != 0
     except Exception:
         return p0, model.resid(p0), False
 
