@@ -94,14 +94,13 @@ from .occluders import occluded
 from .scene import Scene
 from .seeds import rng
 
-#: plain exposures (an ISP's output): a σ is then good to 1/sqrt(2 (K − 1)), 5 %
+#: plain exposures of one frame for a σ good to 1/sqrt(2 (K − 1)), 5 %: what 200 per frame cost
+#: (41x paper-exp-realistic's render, 9x to 16x a raw scene's: the module docstring)
 EXPOSURES = 200
-#: ... per frame of a photo pipeline, pooled per LED over its pose's frames (:func:`pool_pose`):
-#: 200 per frame cost 41x paper-exp-realistic's render (``python -m benchmarks noise``)
-ISP_EXPOSURES = 16
-#: degrees of freedom, per LED and pose, of panels' plain exposures (raw, ``shape_model ==
-#: 'any'``), pooled over the pose's frames (:func:`control_counts`, :func:`pool_pose`): σ to
-#: 1/sqrt(2 · 48) = 10 % (office-panels: one frame per pose, 49 exposures)
+#: degrees of freedom, per LED and pose, of plain exposures (a photo pipeline's frames, panels),
+#: pooled over the pose's frames (:func:`control_counts`, :func:`pool_pose`): σ to
+#: 1/sqrt(2 · 48) = 10 % whatever the scene's frames per pose (office-panels: one, so 49
+#: exposures; paper-exp-realistic: seven, 8 to 49 exposures per frame)
 PLAIN_DOF = 48
 #: degrees of freedom, per LED and pose, of the exposures beside the first-order model
 #: (:func:`control_counts`, :func:`control_pool`): σ to about 4 % (module docstring)
@@ -333,10 +332,9 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     the image as a reader decodes it).  ``exposures``: that many exposures of every LED (default
     :func:`exposure_count`; else, where :func:`linearised`, :func:`control_counts` over
     ``pose_frames``, the frames of its pose (default: this one alone), beside the first-order
-    model; else plain exposures alone: :data:`ISP_EXPOSURES` per frame of a photo pipeline,
-    panels :data:`PLAIN_DOF` per LED and pose)."""
+    model; else plain exposures alone, :data:`PLAIN_DOF` degrees of freedom per LED and pose)."""
     from .pipeline import detect_params
-    from .sensor import decode, needs_isp
+    from .sensor import decode
     linear = linearised(scene.camera.sensor, detect_params(scene))
     K = exposure_count() if exposures is None else int(exposures)
     image = dn if dn.ndim == 2 and scene.camera.sensor.output != "jpeg" else decode(data)
@@ -344,8 +342,7 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     centres = [fn.expected[i] for i in fn.ids]
     if K is None:
         per = control_counts(pose_frames or [frame], CONTROL_DOF if linear else PLAIN_DOF)
-        counts = np.array([ISP_EXPOSURES if needs_isp(scene.camera.sensor) else per[i] for i in fn.ids],
-                          dtype=int)
+        counts = np.array([per[i] for i in fn.ids], dtype=int)
     else:
         counts = np.full(len(fn.ids), K, dtype=int)
     if linear:

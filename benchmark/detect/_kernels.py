@@ -25,6 +25,8 @@ _B1 = types.Array(types.boolean, 1, "A", readonly=True)
 _F1 = types.Array(types.float64, 1, "A", readonly=True)
 _F2 = types.Array(types.float64, 2, "A", readonly=True)
 _C1 = types.Array(types.float64, 1, "C", readonly=True)
+_C2 = types.Array(types.float64, 2, "C", readonly=True)
+_B, _I, _F = types.boolean, types.int64, types.float64
 _OUT2 = types.float64[:, :]
 
 
@@ -103,7 +105,7 @@ def pixel_residuals(cov, g, base, with_base, line, v, unsat, satl, out):
                 out[j, i] = r if (r <= 0.0 or r != r) else 0.0
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(types.UniTuple(types.float64[::1], 4)(_C2), cache=True, error_model="numpy")
 def ellipse_rows(P):
     """(a, b, cos φ, sin φ) of each parameter vector (u, v, log a, log b, φ, ...) of P (k, ≥5),
     by the C library's exp, cos and sin as Python's math module calls them (the same numbers)."""
@@ -123,7 +125,8 @@ def _max0(x, y):
     return x if (x > y or x != x) else y
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(types.UniTuple(types.float64[:, ::1], 2)(_C2, _F2, _F2, _F2, _B1, _B, _B, _F1, _F1),
+         cache=True, error_model="numpy")
 def line_gains(P, num, den, sc, sat_line, has_sat, offsets, n1, sv):
     """Each line's gain (k, n_lines) and, with ``offsets``, base (else zeros) from the sums of
     :func:`line_sums`: g = Σ v·c / Σ c_u·c (clamped at 0); a line with clipped pixels takes the
@@ -153,7 +156,10 @@ def line_gains(P, num, den, sc, sat_line, has_sat, offsets, n1, sv):
     return g, base
 
 
-@nb.njit(cache=True, error_model="numpy")
+_MODEL = (_I1, _I, _F1, _F1, _B1, _F, _B1, _B, _B, _F1, _F1, _F, _F)   # (see _DiskModel._arrays)
+
+
+@nb.njit(types.float64[:, ::1](_C2, _F2, *_MODEL), cache=True, error_model="numpy")
 def residual_rows(P, cov, line, n_lines, v, v_unsat, unsat, satl, sat_line, has_sat, offsets,
                   n1, sv, log_aspect, prior_w):
     """The disk model's residuals (k, n + 1) of the k parameter vectors of P given their
@@ -171,7 +177,8 @@ def residual_rows(P, cov, line, n_lines, v, v_unsat, unsat, satl, sat_line, has_
     return out
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(types.float64[:, ::1](_C2, _I, _C1, _C1, _F, _C1, _C1, *_MODEL), cache=True,
+         error_model="numpy")
 def jac_rows(P, first, cov0, d0, reach, xs, ys, line, n_lines, v, v_unsat, unsat, satl, sat_line,
              has_sat, offsets, n1, sv, log_aspect, prior_w):
     """:func:`residual_rows` of ``P[first:]`` (P: the base vector, then one step of each

@@ -77,7 +77,7 @@ class _DiskModel:
             ys, xs = np.nonzero(band_mask)
             ys, xs = ys.astype(float), xs.astype(float)
             vals, sats = I[band_mask].astype(float), sat[band_mask]
-        self.xs, self.ys = xs, ys
+        self.xs, self.ys = np.ascontiguousarray(xs), np.ascontiguousarray(ys)
         self.line = line = (ys if axis == 0 else xs).astype(np.int64)
         self.n_lines = n_lines = h if axis == 0 else w
         self.unsat = ~sats
@@ -159,7 +159,8 @@ class _DiskModel:
         reach = math.hypot(self.w, self.h_img) + math.hypot(p[0], p[1])
         shift = (abs(h[0]) + abs(h[1]) + reach * (abs(math.expm1(h[2])) + abs(math.expm1(h[3]))
                                                   + abs(h[4])))
-        R = _k.jac_rows(P, first, cov0[0], d0[0], 1.5 + 4.0 * shift, self.xs, self.ys, *self._arrays())
+        R = _k.jac_rows(P, first, np.ascontiguousarray(cov0[0]), np.ascontiguousarray(d0[0]),
+                        1.5 + 4.0 * shift, self.xs, self.ys, *self._arrays())
         if R0 is None:
             R0, R = R[0], R[1:]
         dx = (p + h) - p
