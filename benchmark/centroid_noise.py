@@ -60,16 +60,26 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
 
 An ISP (Bayer, a tone curve, JPEG) makes the pixels' noise neither independent nor additive, and
 a panel's line centroid (``shape_model == 'any'``) is not the disk fit whose gradient the model
-has: such a frame is measured by plain exposures, :data:`ISP_EXPOSURES` per frame of a photo
-pipeline, :data:`PLAIN_DOF` degrees of freedom per LED and pose for panels (detected without the
-disk fits that their centre does not use, :func:`benchmark.detect.line_centres`), each LED's
-covariance pooled over the frames of its pose (:func:`pool_pose`; paper-exp-realistic and the other photo
-scenes, office-panels), with the detector settings of the scene's evaluation
-(:func:`benchmark.pipeline.detect_params`).  ``OCCBENCH_CENTROID_EXPOSURES`` sets the number of
-exposures per frame of either method (the dataset's
-manifest records it in ``meta.centroid_noise``, with a hash of this code: the table is its own
-product, so that a dataset rendered before it existed, or by other code of it, is completed by a
-rerun of ``occbench render`` without its images being rendered afresh).
+has: such a frame is measured by plain exposures, :data:`PLAIN_DOF` degrees of freedom per LED
+and pose (:func:`control_counts`; panels detected without the disk fits that their centre does
+not use, :func:`benchmark.detect.line_centres`), each LED's covariance pooled over the frames of
+its pose (:func:`pool_pose`; paper-exp-realistic and the other photo scenes, office-panels), with
+the detector settings of the scene's evaluation (:func:`benchmark.pipeline.detect_params`).
+Why not the first-order model through the ISP: on a photo it explains too little.  The detector's
+gradient by each grey pixel of the decoded photo, applied to each exposure's own decoded pixels
+(so JPEG's loss included), predicts a centroid shift that correlates 0.5 to 0.95 with the
+detector's and has 0.25 to 0.6 of its σ (paper-exp-realistic, pose 0's 9-LED frame, 100
+exposures; the same with the gradient taken at a noisy exposure, and with the edge fit's first
+pass at the last pass's tolerance).  The rest is the edge fit's: a photo's blob is fitted on
+bands around its edge (:func:`benchmark.detect.measure._fit_edge`), a step per line that a
+tone-mapped, compressed edge does not follow exactly, so which pixels the band holds moves the
+centre.  As a control variate such a prediction would save most blobs about a quarter of their
+exposures (the variance of cov(x) − cov(prediction) over that of cov(x): 0.75 typically, 0.26
+for the best-predicted axis), and its own covariance would have to be sampled too.
+``OCCBENCH_CENTROID_EXPOSURES`` sets the number of exposures per frame of either method (the
+dataset's manifest records it in ``meta.centroid_noise``, with a hash of this code: the table is
+its own product, so that a dataset rendered before it existed, or by other code of it, is
+completed by a rerun of ``occbench render`` without its images being rendered afresh).
 
 Each LED's row has its centroid covariance (``sigma_u_px, sigma_v_px, rho``), its bias, the mean
 centroid minus the projected centre of ``truth/led_pixels.csv`` (``bias_u_px, bias_v_px``), and
@@ -471,8 +481,8 @@ def pool_pose(rows_: list[dict]) -> list[dict]:
     frames: ``Σ (n_f − 1) S_f / Σ (n_f − 1)`` over the frames f that detected it (each frame keeps
     its own bias).  The frames of a pose see each LED from the same place through the same lens,
     so its blob is the same up to the stripes' phase and its neighbours' glow; pooling trades that
-    small difference for a σ good to 1/sqrt(2 Σ (n_f − 1)) (7 frames of 16 exposures: 3 %;
-    an LED lit in one frame only: 18 %)."""
+    small difference for a σ good to 1/sqrt(2 Σ (n_f − 1)) (:func:`control_counts` makes that
+    sum at least :data:`PLAIN_DOF`, 48: 10 %)."""
     acc: dict[int, list] = {}
     for r in rows_:
         if r["n_exposures"] >= 3 and np.isfinite(r["sigma_u_px"]):
