@@ -3,6 +3,9 @@
 Why: a fit evaluates its model some ten to thirty times, each time on a few thousand pixels for
 up to seven parameter vectors at once (the batched Jacobian), and as numpy expressions that was
 some forty passes over (7, n) temporaries per evaluation: most of a big photo's detection time.
+The Python between those loops then cost as much as the loops (a tenth of a millisecond per
+evaluation, some thirty evaluations per fit), so an evaluation is one call: :func:`residual_rows`,
+and for the Jacobian :func:`jac_rows`.
 These loops do the same arithmetic, operation by operation in the same order (no fused
 multiply-adds, sums accumulated pixel by pixel as ``np.bincount`` does; minima and maxima are
 exact in any order), so every number is the one the numpy expressions gave.  They are compiled
