@@ -51,10 +51,10 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
    come from :func:`benchmark.detect.frame_levels`: what a whole detection sets, without its fits.
 
    Cost (``python -m benchmarks noise SCENE --poses 2``, CPU seconds of the render per pose with
-   the table over without it, on the shared 2-core machine): ci-small 1.14–1.21, paper-sim 1.20,
-   office-panels 1.24–1.33 (8 exposures in every frame and whole detections for the frame's
-   levels cost 1.29, 1.48 and 1.49 in the same session), paper-exp-realistic 4.1–4.3 (3.9: its
-   16 plain exposures per frame are unchanged).  What remains is the exposures' disk fits (LM;
+   the table over without it, on the shared 2-core machine; one run varies by about ±0.15):
+   ci-small 1.06, paper-sim 1.36, office-panels 1.33, paper-exp-realistic 2.86 (4.14 in the
+   same session with 16 plain exposures in every frame and the disk fit through scipy's
+   ``least_squares``).  What remains is the exposures' disk fits (LM;
    a fit warm-started from the noise-free one stops elsewhere, by up to 1.7 σ on ci-small: not
    the detector's own noise) and each window's noise-free detection with its gradient.
 
