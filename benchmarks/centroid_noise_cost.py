@@ -8,7 +8,8 @@ exposed and encoded) without the noise table and with it, alternately, in one pr
 pose once beforehand, so that neither pays for the renderer's start).  Printed: seconds per pose
 both ways and the ratio, wall and CPU (all the process's threads: the fairer figure on a shared
 machine).  ``--plain K`` adds a third row: K plain exposures per frame, no
-first-order model (what the table cost before: K = 200).
+first-order model (what the table cost before: K = 200).  Each side is timed twice, alternately,
+and the quicker of each kept (one run's ratio varied by about ±0.15).
 """
 from __future__ import annotations
 
@@ -82,9 +83,11 @@ def main(argv=None) -> int:
             by_pose.setdefault(fr.pose.pose_id, []).append(fr)
         pids = sorted(by_pose)[: a.poses]
         _timed(scene, frames, by_pose, pids[:1], False, None)          # the renderer warm
+        # each side twice, alternately, the quicker of each: one run of either moved by a tenth
         off = _timed(scene, frames, by_pose, pids, False, None)
         on = _timed(scene, frames, by_pose, pids, True, None)
         off = tuple(map(min, off, _timed(scene, frames, by_pose, pids, False, None)))
+        on = tuple(map(min, on, _timed(scene, frames, by_pose, pids, True, None)))
         _row(scene.name, len(pids), off, on, "default method")
         if a.plain:
             with plain_exposures(a.plain) as k:
