@@ -136,6 +136,8 @@ def line_gains(P, num, den, sc, sat_line, has_sat, offsets, n1, sv):
     shared gain exp(P[:, 5]); with ``offsets`` each line's least squares of v ≈ g·c + b over its
     unclipped pixels.  The arithmetic of numpy's ``where`` expressions, element by element."""
     k, n_lines = num.shape
+    if has_sat and P.shape[1] < 6:
+        raise ValueError("a clipped blob's parameters end with its shared gain (log G)")
     g = np.zeros((k, n_lines))
     base = np.zeros((k, n_lines))
     for j in range(k):
