@@ -11,6 +11,7 @@ pytest.importorskip("distributed")
 TINY = ["--scale", "0.25", "--spp", "4"]     # ci-small: 4 poses, 8 frames
 
 
+@pytest.mark.slow   # 90 s on the 2-core machine (a dask cluster's three layouts); the store and resume tests run the pool
 def test_local_pool_and_dask_give_identical_datasets_whoever_writes(tmp_path, monkeypatch):
     """Bytes back to the client or written by the workers: the same manifest, the same files."""
     from benchmark.dataset import DatasetWriter

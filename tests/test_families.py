@@ -181,6 +181,7 @@ def test_bad_random_values_are_named(tmp_path, capsys, node, msg):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow   # 15 s: a render and a run
 def test_random_offices_renders_its_first_frames_and_scores(tmp_path):
     out = tmp_path / "ds"
     assert main(["--quiet", "render", "scenes/random-offices.yaml", "--frames", "3", "--seed", "4",

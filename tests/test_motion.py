@@ -243,8 +243,10 @@ def centroid(img, box, thresh):
     return np.array([(wgt * xx).sum(), (wgt * yy).sum()]) / wgt.sum()
 
 
-@pytest.mark.parametrize("readout,distortion", [("rows", False), ("columns", False), ("rows", True)],
-                         ids=["rows", "columns", "rows-distorted"])
+@pytest.mark.parametrize("readout,distortion", [pytest.param("rows", False, marks=pytest.mark.slow),
+                                               ("columns", False),
+                                               pytest.param("rows", True, marks=pytest.mark.slow)],
+                         ids=["rows", "columns", "rows-distorted"])       # (10 to 13 s each)
 def test_moving_led_centroid_is_the_per_line_projection(readout, distortion):
     """ci-small at full resolution, 4 cm LEDs, a 4 ms exposure (1/250 s), 2.4 m/s and 36 deg/s.
 

@@ -156,6 +156,7 @@ def test_score_rejects_malformed_csv_naming_the_row(ci_small_run, tmp_path, caps
     assert not out.exists()
 
 
+@pytest.mark.slow   # 19 s: a room render and a run
 def test_a_scene_with_a_window_renders_reads_back_and_scores(tmp_path):
     """An ambient window (a large unmodulated emitter in a wall) end to end at tiny scale."""
     from pathlib import Path

@@ -426,7 +426,7 @@ def window_coverage(cam, pose, e, n=8):
     return hit.reshape(cam.height, n, cam.width, n).mean(axis=(1, 3))
 
 
-@pytest.mark.parametrize("method", ["split", "full"])
+@pytest.mark.parametrize("method", [pytest.param("split", marks=pytest.mark.slow), "full"])   # (12 s)
 def test_window_reads_its_radiance_and_layers_add_up(ci, method):
     scene = with_window(ci)
     assert R.channel_groups(scene)[-1] == ["ambient"]
@@ -490,6 +490,7 @@ def test_window_must_lie_inside_its_wall(ci):
         assert msg in str(e.value) and "\n" not in str(e.value), str(e.value)
 
 
+@pytest.mark.slow   # 22 s: a render; test_phone_photos' bright window stays
 def test_window_is_not_an_led_to_the_detector(ci):
     """A bright window (half an LED's radiance) in oracle mode: every id goes to an LED at its
     projected centre; the window, if it is a blob at all, has id -1."""

@@ -41,6 +41,7 @@ def clean(tmp_path_factory):
     return root, time.perf_counter() - t0
 
 
+@pytest.mark.slow   # 50 s (kills at many moments); the worker-written and object-store kills below stay in the default run
 def test_sigkill_at_random_moments_then_resume_equals_a_clean_run(clean, tmp_path):
     ref_root, duration = clean
     ref = dataset_files(ref_root)
@@ -153,7 +154,7 @@ def _wait_for_a_frame(p, root, timeout_s=60.0):
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="finds the pool's workers in /proc")
-@pytest.mark.parametrize("victim", ["client", "worker"])
+@pytest.mark.parametrize("victim", ["client", pytest.param("worker", marks=pytest.mark.slow)])   # (20 s each)
 def test_sigkill_in_the_worker_written_mode_then_resume_equals_a_clean_run(clean, tmp_path, victim):
     """Workers write their frames into the dataset: a kill of the client (the journal's only
     writer) or of a worker mid-run, then a rerun, gives the clean run's bytes."""
@@ -239,7 +240,7 @@ def objdir_env(tmp_path):
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="finds the pool's workers in /proc")
-@pytest.mark.parametrize("victim", ["client", "worker"])
+@pytest.mark.parametrize("victim", [pytest.param("client", marks=pytest.mark.slow), "worker"])  # (20 s each)
 def test_sigkill_with_workers_writing_into_an_object_store_then_resume(clean, tmp_path, objdir_env, victim):
     """The same in an object store (``--out objdir://…``): the client's journal in its state
     folder, its lease in the store taken over by the rerun, and released at the end."""

@@ -187,6 +187,7 @@ def test_mirror_images_blink_at_their_leds_frequencies():
 
 
 # ---------------------------------------------------------------------------- a coloured room
+@pytest.mark.slow   # 10 s: a room render
 def test_a_coloured_room_is_seen_through_its_luminance():
     """Light that reflects once (paths of two bounces) off walls of RGB reflectance rho reads, on
     the monochrome sensor, as off grey walls of rho's luminance Y (Rec. 709 weights): the
@@ -267,6 +268,7 @@ def test_a_flickering_lamp_is_weighted_per_row_by_its_waveform(hz, depth):
     assert np.array_equal(steady, lamp)
 
 
+@pytest.mark.slow   # 11 s: a room render; tests/test_panel_detect.py's flicker test stays
 def test_a_flickering_lamp_gets_no_led_id():
     """A 100 Hz lamp at full depth in view, lighting the room: its slow stripes over the frame
     and its own striped face are given no LED id, and the LEDs are decoded as well as with the
@@ -353,6 +355,7 @@ def desk_lamp_scene(facing: str, h: float = 1.0) -> "object":
     return scene_from_dict(d)
 
 
+@pytest.mark.slow   # 27 s: a room render
 def test_a_lamp_below_the_ceiling_lights_the_side_it_faces():
     """A Lambertian disk of radius r and radiance L facing up, d below a matt ceiling of
     reflectance rho: the ceiling straight above it has irradiance pi L r^2 / (r^2 + d^2), so

@@ -101,6 +101,7 @@ def _decode_bulb(b, g, centre_px: float = 0.3):
     return decode_frequency_fit(gp.profile, gp.weights, b.line_time_s, LUX)
 
 
+@pytest.mark.slow   # 22 s: renders; the synthetic bulb tests stay
 def test_small_clipped_bulbs_decode():
     """Phone photos (sRGB, JPEG 90) of bulbs whose disk holds 1.2-2 stripe periods, clipped,
     in a wide striped glow, random frequency, phase, duty, exposure, PSF, over-exposure,
@@ -264,6 +265,7 @@ def test_lumia_camera_and_luxapose_rig():
     assert s.leds.height_m == 2.46 and scene_camera(s).fx == pytest.approx(5620)
 
 
+@pytest.mark.slow   # 15 s: a render
 def test_rendered_rig_is_in_the_regime_and_decodes():
     """One photo of the rig (full resolution, through the PSF): every bulb a clipped core of
     50-300 px inside a glow above 5 % of the peak 60 px across or more; `detect` gives every bulb

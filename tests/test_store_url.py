@@ -57,7 +57,9 @@ def local(tmp_path_factory):
     return ref
 
 
-@pytest.mark.parametrize("extra", [[], ["--workers", "2"], ["--shards", "3"]], ids=["local", "pool2", "shards"])
+@pytest.mark.parametrize("extra", [[], pytest.param(["--workers", "2"], marks=pytest.mark.slow),
+                                   pytest.param(["--shards", "3"], marks=pytest.mark.slow)],
+                         ids=["local", "pool2", "shards"])                # (9 s each)
 def test_a_render_into_memory_equals_a_local_folder_render(local, url, extra):
     assert render(url, *extra) == 0
     got = contents(url)
@@ -66,6 +68,7 @@ def test_a_render_into_memory_equals_a_local_folder_render(local, url, extra):
     assert not state_dir(location(url)).exists()          # no lock or journal left on this machine
 
 
+@pytest.mark.slow   # 11 s: renders with workers
 def test_workers_write_through_a_file_url_and_memory_is_refused_to_them(local, tmp_path, url):
     out = tmp_path / "ds"
     assert render(f"file://{out}", "--workers", "2", "--writes", "workers") == 0
@@ -114,6 +117,7 @@ def test_verification_names_an_altered_object_and_a_rerun_repairs_it(local, url)
     assert contents(url) == local["plain"]
 
 
+@pytest.mark.slow   # 15 s: a run through a URL
 def test_evaluate_reads_the_url_and_gives_the_local_table(local, url, tmp_path):
     assert render(url, "--shards", "3") == 0
     ref = tmp_path / "ref"
