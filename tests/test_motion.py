@@ -292,6 +292,7 @@ def test_moving_led_centroid_is_the_per_line_projection(readout, distortion):
     assert min(z2_still) > 5, z2_still
 
 
+@pytest.mark.slow   # 10 s: two renders
 def test_split_and_full_agree_for_a_moving_phone():
     """The direct-image windows of a moving disk hold all of its smeared image."""
     scene = ci_scene(exposure_s=1e-3)

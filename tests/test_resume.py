@@ -154,7 +154,8 @@ def _wait_for_a_frame(p, root, timeout_s=60.0):
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="finds the pool's workers in /proc")
-@pytest.mark.parametrize("victim", ["client", pytest.param("worker", marks=pytest.mark.slow)])   # (20 s each)
+@pytest.mark.parametrize("victim", [pytest.param("client", marks=pytest.mark.slow),
+                                    pytest.param("worker", marks=pytest.mark.slow)])   # (20 s each)
 def test_sigkill_in_the_worker_written_mode_then_resume_equals_a_clean_run(clean, tmp_path, victim):
     """Workers write their frames into the dataset: a kill of the client (the journal's only
     writer) or of a worker mid-run, then a rerun, gives the clean run's bytes."""

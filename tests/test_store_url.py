@@ -78,6 +78,7 @@ def test_workers_write_through_a_file_url_and_memory_is_refused_to_them(local, t
     assert not pipeline.worker_writes("auto", "local", 2, None, location(url))
 
 
+@pytest.mark.slow   # 10 s; the kills of test_resume stay
 def test_a_crash_mid_run_then_a_rerun_gives_the_same_bytes(local, url, monkeypatch):
     real, calls = pipeline.render_poses, []
 
@@ -102,6 +103,7 @@ def test_a_crash_mid_run_then_a_rerun_gives_the_same_bytes(local, url, monkeypat
     assert contents(url) == local["plain"]
 
 
+@pytest.mark.slow   # 13 s: renders; test_store.py and test_shards.py hold verification and repair
 def test_verification_names_an_altered_object_and_a_rerun_repairs_it(local, url):
     assert render(url) == 0
     root = location(url)
