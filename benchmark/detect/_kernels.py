@@ -192,16 +192,13 @@ def jac_rows(P, first, cov0, d0, reach, xs, ys, line, n_lines, v, v_unsat, unsat
     base point's edge (the others keep exactly 0 or 1), or on all pixels where that band holds
     most of them or a distance is not finite."""
     n = xs.shape[0]
-    nb, finite = 0, True
-    for i in range(n):
-        finite = finite and np.isfinite(d0[i])
-        nb += abs(d0[i]) < reach
+    band = np.abs(d0) < reach
     Q = np.ascontiguousarray(P[first:])
-    if nb > 0.7 * n or not finite:
+    if band.sum() > 0.7 * n or not np.isfinite(d0).all():
         a, b, c, s = ellipse_rows(Q)
         cov = coverage(Q[:, 0].copy(), Q[:, 1].copy(), a, b, c, s, xs, ys)[0]
     else:
-        bi = np.flatnonzero(np.abs(d0) < reach)
+        bi = np.flatnonzero(band)
         S = np.ascontiguousarray(P[1:])
         a, b, c, s = ellipse_rows(S)
         cb = coverage(S[:, 0].copy(), S[:, 1].copy(), a, b, c, s, xs[bi], ys[bi])[0]
