@@ -51,10 +51,10 @@ raw frame's noise (:func:`linearised`) is measured in two parts:
    come from :func:`benchmark.detect.frame_levels`: what a whole detection sets, without its fits.
 
    Cost (``python -m benchmarks noise SCENE --poses 2``, CPU seconds of the render per pose with
-   the table over without it, on the shared 2-core machine; one run varies by about ±0.15):
-   ci-small 1.06, paper-sim 1.36, office-panels 1.33, paper-exp-realistic 2.86 (4.14 in the
-   same session with 16 plain exposures in every frame and the disk fit through scipy's
-   ``least_squares``).  What remains is the exposures' disk fits (LM;
+   the table over without it, on the shared 2-core machine, each side the quicker of two runs):
+   paper-sim 1.21, paper-exp-realistic 2.78 (1.24 and 4.62 in the same session with 16 plain
+   exposures in every frame of a photo and the disk fit through scipy's ``least_squares``); one
+   run each, beforehand: ci-small 1.06, office-panels 1.33.  What remains is the exposures' disk fits (LM;
    a fit warm-started from the noise-free one stops elsewhere, by up to 1.7 σ on ci-small: not
    the detector's own noise) and each window's noise-free detection with its gradient.
 
@@ -104,9 +104,6 @@ from .occluders import occluded
 from .scene import Scene
 from .seeds import rng
 
-#: plain exposures of one frame for a σ good to 1/sqrt(2 (K − 1)), 5 %: what 200 per frame cost
-#: (41x paper-exp-realistic's render, 9x to 16x a raw scene's: the module docstring)
-EXPOSURES = 200
 #: degrees of freedom, per LED and pose, of plain exposures (a photo pipeline's frames, panels),
 #: pooled over the pose's frames (:func:`control_counts`, :func:`pool_pose`): σ to
 #: 1/sqrt(2 · 48) = 10 % whatever the scene's frames per pose (office-panels: one, so 49
