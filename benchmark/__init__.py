@@ -17,7 +17,7 @@ The Python API, for a solver author in a notebook (``docs/api.md`` has a worked 
 - :func:`make_solver` builds a built-in, an installed plug-in or a ``path/to/file.py:Class``;
 - :func:`evaluate` runs solvers in the harness and/or scores your own estimates, and returns the
   metrics table ``occbench evaluate`` writes (RMSE per axis, failures, Cramér–Rao bound);
-- :meth:`Scene.load` reads and validates a scene file or preset;
+- :func:`load_scene` reads and validates a scene file or preset (a :class:`Scene`);
 - the records: :class:`Observation`, :class:`Estimate`, :class:`Detections`, :class:`ImuPrior`,
   :class:`Camera`, :class:`LedMap`, :class:`Pose`; user errors are :class:`OccbenchError`.
 
@@ -28,19 +28,20 @@ import importlib as _importlib
 
 #: public name -> the module that defines it
 _EXPORTS = {
-    "open_dataset": "benchmark.dataset",
-    "observations": "benchmark.pipeline",
-    "evaluate": "benchmark.pipeline",
-    "make_solver": "solvers",
+    "open_dataset": "benchmark.data.reader",
+    "observations": "benchmark.run.observe",
+    "evaluate": "benchmark.run.evaluation",
+    "make_solver": "benchmark.solve.registry",
     "Scene": "benchmark.scene",
-    "Observation": "benchmark.records",
-    "Estimate": "benchmark.records",
-    "Detections": "benchmark.records",
-    "ImuPrior": "benchmark.records",
-    "Camera": "benchmark.camera",
-    "LedMap": "benchmark.geometry",
-    "Pose": "benchmark.geometry",
-    "OccbenchError": "benchmark.errors",
+    "load_scene": "benchmark.scene",
+    "Observation": "benchmark.core.records",
+    "Estimate": "benchmark.core.records",
+    "Detections": "benchmark.core.records",
+    "ImuPrior": "benchmark.core.frames",
+    "Camera": "benchmark.core.camera",
+    "LedMap": "benchmark.core.frames",
+    "Pose": "benchmark.core.frames",
+    "OccbenchError": "benchmark.core.exceptions",
 }
 
 __all__ = sorted(_EXPORTS)

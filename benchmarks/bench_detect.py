@@ -39,9 +39,10 @@ import numpy as np
 
 from benchmark import detect as D
 from benchmark import sensor as S
-from benchmark.camera import Camera
-from benchmark.geometry import led_map, poses
-from benchmark.scene import load_scene, rng
+from benchmark.core.camera import Camera
+from benchmark.world.geometry import led_map, poses
+from benchmark.scene import load_scene
+from benchmark.core.seeds import rng
 
 _TESTS = Path(__file__).resolve().parents[1] / "tests"
 
@@ -109,7 +110,7 @@ def main(argv=None) -> int:
 
     frames = []          # (name, image, expected, camera, leds, kwargs)
     if args.dataset:
-        from benchmark.pipeline import open_dataset
+        from benchmark.run.evaluation import open_dataset
 
         ds = open_dataset(args.dataset)
         _, lp = ds.truth()

@@ -2,7 +2,7 @@
 built-in solver), timed stage by stage against the target of issue 7: at most 30 s wall on the
 2-core development machine.
 
-Stages (:func:`benchmark.pipeline.evaluate_dataset`'s ``timings``): opening the dataset (the
+Stages (:func:`benchmark.run.evaluation.evaluate_dataset`'s ``timings``): opening the dataset (the
 manifest and every file's sha256), detection (PNG decoding and the detector, in worker
 processes), solving (every solver over every frame, in worker processes), the CRLB and the
 scoring, and the report (tables and plots).  Below the solve row, each solver's ``time_ms`` summed
@@ -42,8 +42,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--solver", action="append", help="a solver to run (repeatable; default: all)")
     args = ap.parse_args(argv)
 
-    from benchmark.dataset import DatasetError
-    from benchmark.pipeline import evaluate_dataset
+    from benchmark.core.exceptions import DatasetError
+    from benchmark.run.evaluation import evaluate_dataset
 
     dataset = args.dataset or DEFAULT_DATASET
     if not (Path(dataset) / "manifest.json").is_file():

@@ -22,10 +22,13 @@ import time
 import cv2
 import numpy as np
 
-from benchmark.camera import Camera, world_to_camera
-from benchmark.geometry import led_map, poses, simulate_imu, visible
-from benchmark.records import Detections, Observation
-from benchmark.scene import led_radiance, load_scene, rng
+from benchmark.core.camera import Camera, world_to_camera
+from benchmark.world.geometry import led_map, poses, simulate_imu
+from benchmark.core.frames import visible
+from benchmark.core.records import Detections, Observation
+from benchmark.core.photometry import led_radiance
+from benchmark.scene import load_scene
+from benchmark.core.seeds import rng
 
 
 def make_frames(scene, scale: float, noise_px: float, flux_noise: float, repeat: int, kappa: float = 1e9):
@@ -101,7 +104,7 @@ def main(argv=None) -> int:
     ap.add_argument("--solver", action="append", help="only these solvers (repeatable)")
     args = ap.parse_args(argv)
 
-    from solvers import available_solvers, make_solver
+    from benchmark.solve.registry import available_solvers, make_solver
 
     scene = load_scene(args.scene)
     scale = args.scale if args.scale is not None else scene.render.scale
@@ -153,7 +156,7 @@ def main(argv=None) -> int:
             cells.append(f"{r:6.2f}" + (f"[{nf}]" if nf else "   "))
         print(f"{name:20s} " + " ".join(f"{c:>10s}" for c in cells))
     # what the harness adds per frame: in-process (built-ins) vs a worker process (plug-ins)
-    from benchmark.harness import run_solver
+    from benchmark.solve.harness import run_solver
 
     probe = "pnp_sqpnp" if "pnp_sqpnp" in names else names[0]
     line = []

@@ -18,7 +18,7 @@ import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmark.budget import run_budget  # noqa: E402
+from benchmark.run.budget import run_budget  # noqa: E402
 from benchmark.scene import load_scene, scene_from_dict  # noqa: E402
 
 

@@ -3,7 +3,7 @@
     .venv/bin/python -m benchmarks noise [SCENE ...] [--poses N] [--plain K]
 
 For each scene, the first ``--poses`` poses are rendered as ``occbench render`` renders them
-(:func:`benchmark.pipeline.render_pose_frames`: the pose's layers, then each frame composed,
+(:func:`benchmark.run.rendering.render_pose_frames`: the pose's layers, then each frame composed,
 exposed and encoded) without the noise table and with it, alternately, in one process (the first
 pose once beforehand, so that neither pays for the renderer's start).  Printed: seconds per pose
 both ways and the ratio, wall and CPU (all the process's threads: the fairer figure on a shared
@@ -24,7 +24,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 def _timed(scene, frames, by_pose, pids, measure: bool, env: str | None) -> tuple[float, float]:
     """(wall, CPU) seconds per pose (CPU: all the process's threads; the fairer figure on a
     shared machine)."""
-    from benchmark import pipeline as P
+    from benchmark.run import rendering
     old = os.environ.get("OCCBENCH_CENTROID_EXPOSURES")
     if env is None:
         os.environ.pop("OCCBENCH_CENTROID_EXPOSURES", None)
@@ -33,7 +33,7 @@ def _timed(scene, frames, by_pose, pids, measure: bool, env: str | None) -> tupl
     try:
         t, c = time.perf_counter(), time.process_time()
         for pid in pids:
-            P.render_pose_frames(scene, by_pose[pid][0].pose, by_pose[pid], measure=measure)
+            rendering.render_pose_frames(scene, by_pose[pid][0].pose, by_pose[pid], measure=measure)
         return (time.perf_counter() - t) / len(pids), (time.process_time() - c) / len(pids)
     finally:
         if old is None:
@@ -46,7 +46,7 @@ def plain_exposures(K: int):
     """A context in which the noise is measured by K exposures alone (no first-order model)."""
     from contextlib import contextmanager
 
-    from benchmark import centroid_noise as cn
+    from benchmark.detect import noise_table as cn
 
     @contextmanager
     def ctx():
@@ -65,7 +65,7 @@ def _row(name: str, n: int, off: tuple, on: tuple, how: str) -> None:
 
 
 def main(argv=None) -> int:
-    from benchmark import pipeline as P
+    from benchmark.run import plan as P
     from benchmark.scene import load_scene
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

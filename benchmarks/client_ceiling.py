@@ -10,8 +10,8 @@ incompressible as the noise), 7 a task as a paper-sim pose gives.  Two measureme
   ``DatasetWriter.record`` of the entries a worker sent (journal).
 - ``dask``: end to end through a Dask scheduler and one worker, each its own process, as on a
   cluster: the worker makes the task's files from its cache and returns them (bytes back), or
-  puts them into the dataset itself and returns their entries (``benchmark.store.run_and_put``).
-  The client process runs ``benchmark.executor.run_tasks`` with the render path's writer; its CPU
+  puts them into the dataset itself and returns their entries (``benchmark.data.store.run_and_put``).
+  The client process runs ``benchmark.run.executor.run_tasks`` with the render path's writer; its CPU
   time (all its threads, ``getrusage``) per frame is what it costs to accept a frame.
 
 The ceiling is 1 / (client CPU s per frame): the frames per second one client core keeps up with,
@@ -52,7 +52,7 @@ def _cpu() -> float:
 
 
 def _writer(root: Path):
-    from benchmark.dataset import DatasetWriter
+    from benchmark.data.writer import DatasetWriter
     from benchmark.scene import load_scene
 
     return DatasetWriter(root, load_scene(str(ROOT / "scenes/ci-small.yaml")), resume=False)
@@ -60,7 +60,7 @@ def _writer(root: Path):
 
 def accept(mode: str, tasks: int, frames: int, frame_bytes: int, root: Path) -> tuple[float, float]:
     """(client CPU s, wall s) to accept ``tasks`` tasks' files in this process."""
-    from benchmark.store import put_files
+    from benchmark.data.store import put_files
 
     w = _writer(root)
     results = []
@@ -83,8 +83,8 @@ def _start(cmd: list[str], env: dict) -> subprocess.Popen:
 
 def dask(mode: str, tasks: int, frames: int, frame_bytes: int, root: Path, address: str) -> tuple[float, float]:
     """(client CPU s, wall s) of ``run_tasks`` through the scheduler at ``address``."""
-    from benchmark.executor import run_tasks
-    from benchmark.store import run_and_put
+    from benchmark.run.executor import run_tasks
+    from benchmark.data.store import run_and_put
 
     w = _writer(root)
     args = [(t, (t, frames, frame_bytes)) for t in range(tasks)]

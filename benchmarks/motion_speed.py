@@ -3,7 +3,7 @@
     .venv/bin/python -m benchmarks motion [SCENE] [--scale S] [--poses N] [--repeat R]
                                           [--speed M_S] [--rate DEG_S] [--height M] [--camera NAME]
 
-Per pose, the layers of the same pose are rendered still and moving (``benchmark.motion``:
+Per pose, the layers of the same pose are rendered still and moving (``benchmark.world.motion``:
 ``draw_motion`` with ``--speed`` and ``--rate``, 1 m/s and 30 deg/s by default, a walking user),
 ``--repeat`` times each, alternately (so that the load of a shared machine falls on both alike),
 after one untimed render of each (kernel compiles).  Times are the process's CPU seconds
@@ -25,9 +25,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmark import motion as M  # noqa: E402
-from benchmark.camera import Camera  # noqa: E402
-from benchmark.geometry import Pose, led_map, poses, visible  # noqa: E402
+from benchmark.world import motion as M  # noqa: E402
+from benchmark.core.camera import Camera  # noqa: E402
+from benchmark.core.frames import Pose, visible  # noqa: E402
+from benchmark.world.geometry import led_map, poses
 from benchmark.scene import load_scene, scene_from_dict  # noqa: E402
 
 

@@ -9,7 +9,7 @@ Rows (issue 7):
   render), timed on ``--before-poses`` poses and extrapolated to all of them;
 - after: the split render (``method='full'`` → ``'split'``) of every pose and layer, split into
   time inside Mitsuba and outside it.
-- occbench render: the whole ``occbench render`` path (:func:`benchmark.pipeline.render_dataset`
+- occbench render: the whole ``occbench render`` path (:func:`benchmark.run.rendering.render_dataset`
   into a temporary folder, in this process, from a cold renderer: scene build, kernel compiles,
   rendering, composition, sensor noise, PNG encoding, writes) of every frame of the poses, split
   into time inside Mitsuba and outside, and the stages outside (thread-seconds: the frames of a
@@ -31,9 +31,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmark.camera import Camera  # noqa: E402
-from benchmark.geometry import led_map, poses, visible  # noqa: E402
-from benchmark.scene import led_radiance, load_scene  # noqa: E402
+from benchmark.core.camera import Camera  # noqa: E402
+from benchmark.world.geometry import led_map, poses  # noqa: E402
+from benchmark.core.frames import visible
+from benchmark.core.photometry import led_radiance  # noqa: E402
+from benchmark.scene import load_scene
 
 
 def centroid(win: np.ndarray, thresh: float) -> np.ndarray:
@@ -73,7 +75,7 @@ def main(argv=None) -> int:
     pipe = None
     if not a.no_pipeline:       # first, from a cold renderer, as `occbench render` runs
         import tempfile
-        from benchmark import pipeline as PL
+        from benchmark.run import rendering as PL
         psc = scene.model_copy(update={"render": scene.render.model_copy(
             update={"scale": a.scale, "spp": spp, "led_spp": led_spp})})
         R.reset_stats()

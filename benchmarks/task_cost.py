@@ -33,7 +33,7 @@ CASES = {
 def _run(args: list[str], out: Path) -> tuple[float, float, float, int, int]:
     """(CPU s, wall s, peak RSS GiB, image bytes, images) of one ``occbench render``."""
     t = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "benchmark.cli", "--quiet", "render", *args,
+    proc = subprocess.Popen([sys.executable, "-m", "benchmark.run.cli", "--quiet", "render", *args,
                              "--out", str(out)], cwd=ROOT, stdout=subprocess.DEVNULL)
     _, status, ru = os.wait4(proc.pid, 0)          # this child's own usage
     proc.returncode = os.waitstatus_to_exitcode(status)

@@ -19,7 +19,7 @@
 #   screen; the widest front camera of its generation (the Pixel 3's wide one, 97 degrees
 #   diagonal: cameras/pixel-3-front-wide.yaml; read raw, as an OCC app would, and because a
 #   JPEG frame's centroid-noise table needs plain exposures, about 4 times the render's cost),
-#   because a 1.2 m grid seen from hand height is sparse.  Whole panels in view (benchmark.geometry.visible; tests/test_office_panels.py):
+#   because a 1.2 m grid seen from hand height is sparse.  Whole panels in view (benchmark.core.frames.visible; tests/test_office_panels.py):
 #   over these 20 poses 2.85 on average, 60 % of the frames with 3 or more; over 200 poses 2.9 and
 #   62 %, against 2.0 and 27 % with sm-j730gm-front (88 degrees), 2.0 and 28 % under a 2.7 m
 #   ceiling, and 7 % in the first draft (a 6 x 4.8 x 2.8 m room with the panels in its middle,
@@ -47,7 +47,7 @@ room:
     # A whiteboard (240 x 120 cm, its top at 2.1 m, on wall y0 across from the window): the
     # glossy surface a phone that looks up does see, and in it mirror images of the panels that
     # blink at their panels' frequencies.  Melamine or enamel: a near-mirror coat (roughness 0.02).
-    # Frames with a panel's mirror image in it (benchmark.mirrors; truth/mirror_images.csv;
+    # Frames with a panel's mirror image in it (benchmark.world.mirrors; truth/mirror_images.csv;
     # n_mirror_frames): 2 of these 20 poses (10 %), 16 % of 200, none of them whole; the table
     # and the floor show none.
     - {type: board, wall: y0, center_m: [2.4, 1.5], size_m: [2.4, 1.2],

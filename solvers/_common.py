@@ -63,12 +63,13 @@ from typing import Any, Sequence
 import numpy as np
 import poselib
 
-from benchmark.camera import Camera, world_to_camera
-from benchmark.geometry import rotvec_to_matrix
-from benchmark.records import Estimate, ImuPrior, Observation
-from benchmark.seeds import rng
+from benchmark.core.camera import Camera, world_to_camera
+from benchmark.core.frames import rotvec_to_matrix
+from benchmark.core.records import Estimate, Observation
+from benchmark.core.frames import ImuPrior
+from benchmark.core.seeds import rng
 
-from . import _kernels
+from solvers import _kernels
 
 #: second / first singular value of the centred LED points below which they count as collinear
 MIN_SPREAD = 1e-2
@@ -76,7 +77,7 @@ MIN_SPREAD = 1e-2
 
 def require_positive(solver: Any, *keys: str) -> None:
     """A solver's options that must be positive: one-line SolverError naming the first that is not."""
-    from benchmark.errors import SolverError
+    from benchmark.core.exceptions import SolverError
 
     for key in keys:
         if not getattr(solver, key) > 0:

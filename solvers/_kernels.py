@@ -24,7 +24,7 @@ _F2 = types.Array(types.float64, 2, "A", readonly=True)
          cache=True)
 def gather(ids, u, v, row_of_id, positions):
     """(X, uv, all_good): each detection's LED position (NaN where its id is not on the map, see
-    :attr:`benchmark.geometry.LedMap.row_of_id`) and pixel; ``all_good`` when every id is on the
+    :attr:`benchmark.core.frames.LedMap.row_of_id`) and pixel; ``all_good`` when every id is on the
     map and every pixel and position is finite."""
     n = ids.shape[0]
     X = np.empty((n, 3))
@@ -49,7 +49,7 @@ def gather(ids, u, v, row_of_id, positions):
 @nb.njit(types.float64[:](_F2, _F2, _F2, _F1, _F2, _F1), cache=True)
 def reprojection_errors(X, uv, R_wc, C, K, dist):
     """Each point's distance (px) from its projection at the pose (R_wc, C) through the pinhole +
-    Brown–Conrady model of :class:`benchmark.camera.Camera` (K, dist = k1 k2 p1 p2 k3); infinite
+    Brown–Conrady model of :class:`benchmark.core.camera.Camera` (K, dist = k1 k2 p1 p2 k3); infinite
     for a point not in front of the camera (z ≤ 1e-9)."""
     k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
     n = X.shape[0]

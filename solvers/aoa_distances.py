@@ -25,10 +25,10 @@ from typing import ClassVar
 import numpy as np
 from scipy.optimize import least_squares
 
-from benchmark.records import Estimate, Observation
+from benchmark.core.records import Estimate, Observation
 
-from . import _common as cm
-from .view_angle import best_triple
+from solvers import _common as cm
+from solvers.view_angle import best_triple
 
 
 def _residual(d, b, i, j, D):

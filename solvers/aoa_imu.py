@@ -2,7 +2,7 @@
 
 The study's Table III lists such systems (gyroscope, inclinometer + magnetometer).  The IMU prior
 (``Observation.imu``: gravity in the camera frame and the compass yaw, the convention of
-:class:`benchmark.records.ImuPrior`) gives ``R_wc`` (:func:`benchmark.geometry.rotation_from_imu`).
+:class:`benchmark.core.frames.ImuPrior`) gives ``R_wc`` (:func:`benchmark.core.frames.rotation_from_imu`).
 Each LED's bearing, rotated to the world, defines a ray ``L_i − s w_i``; the camera centre is the
 point closest to all rays in the least-squares sense, in closed form:
 
@@ -21,10 +21,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from benchmark.geometry import rotation_from_imu
-from benchmark.records import Estimate, Observation
+from benchmark.core.frames import rotation_from_imu
+from benchmark.core.records import Estimate, Observation
 
-from . import _common as cm
+from solvers import _common as cm
 
 
 @dataclass

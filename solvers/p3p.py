@@ -27,11 +27,11 @@ from typing import ClassVar
 import numpy as np
 import poselib
 
-from benchmark.records import Estimate, Observation
-from benchmark.seeds import seed_int
+from benchmark.core.records import Estimate, Observation
+from benchmark.core.seeds import seed_int
 
-from . import _common as cm
-from . import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
+from solvers import _common as cm
+from solvers import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
 
 
 @dataclass

@@ -26,10 +26,10 @@ from typing import ClassVar
 import cv2
 import numpy as np
 
-from benchmark.records import Estimate, Observation
+from benchmark.core.records import Estimate, Observation
 
-from . import _common as cm
-from . import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
+from solvers import _common as cm
+from solvers import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
 
 
 #: how far (out-of-plane singular value over the largest) LEDs may lie off their best plane for IPPE.

@@ -3,11 +3,11 @@
 Why: where the LEDs form a small, distant patch, the image alone hardly tells a tilt of the camera
 from a sideways shift (both move the patch across the image; only its perspective tells them apart),
 and a bearing-only PnP's position error grows along that direction.  A phone's accelerometer measures
-gravity in the camera frame (``Observation.imu``, :class:`benchmark.records.ImuPrior`) to about half a
+gravity in the camera frame (``Observation.imu``, :class:`benchmark.core.frames.ImuPrior`) to about half a
 degree, whatever the image; the prior pins the tilt and leaves the image to fix the rest.
 
 The cost, minimised by Levenberg–Marquardt over the 6-DoF pose (the rotation perturbed on the right,
-as in :meth:`benchmark.camera.Camera.pose_jacobian`)::
+as in :meth:`benchmark.core.camera.Camera.pose_jacobian`)::
 
     Σ_i |π(X_i; R_wc, C) − u_i|² / σ_px²  +  |Eᵀ g(R_wc)|² / σ_tilt²  [+ wrap(ψ(R_wc) − ψ_imu)² / σ_yaw²]
 
@@ -59,12 +59,13 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
-from benchmark.camera import Camera, skew, world_to_camera
-from benchmark.geometry import rot_z, rotation_from_imu, rotvec_to_matrix
-from benchmark.records import Estimate, ImuPrior, Observation
+from benchmark.core.camera import Camera, skew, world_to_camera
+from benchmark.core.frames import rot_z, rotation_from_imu, rotvec_to_matrix
+from benchmark.core.records import Estimate, Observation
+from benchmark.core.frames import ImuPrior
 
-from . import _common as cm
-from .pnp import PnpSqpnp
+from solvers import _common as cm
+from solvers.pnp import PnpSqpnp
 
 _DOWN = np.array([0.0, 0.0, -1.0])
 

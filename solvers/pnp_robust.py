@@ -51,11 +51,11 @@ from typing import ClassVar
 import numpy as np
 import poselib
 
-from benchmark.records import Estimate, Observation
-from benchmark.scene import seed_int
+from benchmark.core.records import Estimate, Observation
+from benchmark.core.seeds import seed_int
 
-from . import _common as cm
-from .p3p import P3pLambdaTwist
+from solvers import _common as cm
+from solvers.p3p import P3pLambdaTwist
 
 
 @dataclass

@@ -14,7 +14,7 @@ Photometric contract (``Observation.photometric``, written by ``benchmark.sensor
 
 Each LED is a downward flat fixture of luminous flux Φ (``LedMap.luminous_flux_lm``), of radiant
 intensity ``I(φ)`` towards the angle φ from straight down, ``cos φ = h / d`` for the height
-difference ``h`` (``benchmark.photometry.radiant_intensity``, the renderer's own model): Lambertian,
+difference ``h`` (``benchmark.core.photometry.radiant_intensity``, the renderer's own model): Lambertian,
 ``I(φ) = I₀ cos φ`` with ``I₀ = Φ / (K π)`` whatever its shape and size, or the fixtures' diffuser
 table (``LedMap.intensity_profile``).  So, Lambertian,
 
@@ -43,10 +43,10 @@ from typing import ClassVar
 import numpy as np
 from scipy.optimize import least_squares
 
-from benchmark.records import Estimate, Observation
-from benchmark.photometry import radiant_intensity
+from benchmark.core.records import Estimate, Observation
+from benchmark.core.photometry import radiant_intensity
 
-from . import _common as cm
+from solvers import _common as cm
 
 
 @dataclass

@@ -29,10 +29,10 @@ from typing import ClassVar
 import numpy as np
 from scipy.optimize import least_squares
 
-from benchmark.records import Estimate, Observation
+from benchmark.core.records import Estimate, Observation
 
-from . import _common as cm
-from .ica import IcaParams, ica_minimize
+from solvers import _common as cm
+from solvers.ica import IcaParams, ica_minimize
 
 
 # ------------------------------------------------------------------------------------ the cost

@@ -13,7 +13,7 @@ os.environ.setdefault("OCCBENCH_CENTROID_EXPOSURES", "8")
 @pytest.fixture(scope="session")
 def ci_small_run(tmp_path_factory):
     """scenes/ci-small.yaml rendered and evaluated once for the whole session: (out, dataset)."""
-    from benchmark.cli import main
+    from benchmark.run.cli import main
 
     out = tmp_path_factory.mktemp("ci-small")
     code = main(["--quiet", "run", "scenes/ci-small.yaml", "--out", str(out / "report"),

@@ -6,8 +6,9 @@ import os
 
 import numpy as np
 
-from benchmark.camera import Camera
-from benchmark.geometry import Pose, led_map
+from benchmark.core.camera import Camera
+from benchmark.core.frames import Pose
+from benchmark.world.geometry import led_map
 from benchmark.scene import load_scene, scene_from_dict
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -7,7 +7,7 @@ inside a wide glow.  Made as a camera makes it:
 
 * the bulb's unmodulated image is a disk (anti-aliased by 4 x 4 supersampling) convolved with a
   wide-tailed lens point-spread function, ``(1 − a)·Gaussian(σ) + a·K``, K ∝ (1 + (r/r_c)²)^(−n/2)
-  on a disk of radius R, normalised (written here independently of benchmark.optics);
+  on a disk of radius R, normalised (written here independently of benchmark.render.optics);
 * the rolling shutter: pixel (row r) receives that image times the LED's waveform averaged over
   row r's exposure window (the waveform sampled finely in time here, not integrated
   analytically): the glow is striped with its own rows' phase, as in real photos;

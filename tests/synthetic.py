@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from benchmark.camera import Camera, world_to_camera
-from benchmark.scene import led_radiance
+from benchmark.core.camera import Camera, world_to_camera
+from benchmark.core.photometry import led_radiance
 
 
 @dataclass

@@ -77,21 +77,21 @@ def test_the_exports():
     assert benchmark.__doc__ and "docs/api.md" in benchmark.__doc__
     assert sorted(benchmark.__all__) == sorted(
         ["open_dataset", "observations", "make_solver", "evaluate", "Scene", "Observation", "Estimate",
-         "Detections", "ImuPrior", "Camera", "LedMap", "Pose", "OccbenchError"])
+         "Detections", "ImuPrior", "Camera", "LedMap", "Pose", "OccbenchError", "load_scene"])
     for fn in (benchmark.open_dataset, benchmark.observations, benchmark.make_solver, benchmark.evaluate,
-               benchmark.Scene.load):
+               benchmark.load_scene):
         assert fn.__doc__, fn
     assert callable(benchmark.evaluate)            # the function, not a module of that name
-    scene = benchmark.Scene.load("ci-small")
+    scene = benchmark.load_scene("ci-small")
     assert isinstance(scene, benchmark.Scene) and scene.name == "ci-small"
-    assert benchmark.Scene.load("scenes/ci-small.yaml", seed=7).seed == 7
+    assert benchmark.load_scene("scenes/ci-small.yaml", seed=7).seed == 7
     with pytest.raises(AttributeError):
         benchmark.no_such_name
 
 
 def test_import_benchmark_is_light():
     code = ("import sys, benchmark; heavy = ('numpy', 'pandas', 'mitsuba', 'drjit', 'cv2', 'scipy', "
-            "'matplotlib', 'pydantic', 'benchmark.pipeline'); "
+            "'matplotlib', 'pydantic', 'benchmark.run.evaluation'); "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in heavy or m in heavy))")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)

@@ -11,11 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from benchmark.camera import Camera, world_to_camera
-from benchmark.geometry import LedMap, imu_from_rotation, rotvec_to_matrix
-from benchmark.records import Detections, ImuPrior, Observation
+from benchmark.core.camera import Camera, world_to_camera
+from benchmark.core.frames import LedMap, imu_from_rotation, rotvec_to_matrix
+from benchmark.core.records import Detections, Observation
+from benchmark.core.frames import ImuPrior
 from solvers import _common as cm
-from solvers import SolverError, make_solver
+from benchmark.core.exceptions import SolverError
+from benchmark.solve.registry import make_solver
 from solvers.pnp_gravity import vertical_pnp
 from test_solvers import CAMERAS, LEDS, observe, random_pose
 

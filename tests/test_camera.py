@@ -3,8 +3,8 @@ import cv2
 import numpy as np
 import pytest
 
-from benchmark.camera import Camera, world_to_camera
-from benchmark.geometry import phone_rotation, rotvec_to_matrix
+from benchmark.core.camera import Camera, world_to_camera
+from benchmark.core.frames import phone_rotation, rotvec_to_matrix
 from benchmark.scene import load_scene
 
 

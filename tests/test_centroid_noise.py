@@ -1,5 +1,5 @@
-"""The measured centroid noise (benchmark/centroid_noise.py) and the bound built on it
-(benchmark/bound.py): known answers, and a Monte Carlo run of the maximum-likelihood solve.
+"""The measured centroid noise (benchmark/detect/noise_table.py) and the bound built on it
+(benchmark/score/bound.py): known answers, and a Monte Carlo run of the maximum-likelihood solve.
 
 The Monte Carlo check renders one ci-small pose, measures its blobs' covariances exactly as a
 render does (``measure_frame``, K exposures), and then exposes the same frame T more times with
@@ -17,13 +17,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmark import bound
-from benchmark import centroid_noise as cn
-from benchmark import pipeline as P
-from benchmark import sensor_kernel
-from benchmark.geometry import phone_rotation, quat_from_matrix, rotvec_to_matrix
+from benchmark.score import bound
+from benchmark.detect import noise_table as cn
+from benchmark.run import plan as P
+from benchmark.run import rendering
+from benchmark.detect import params
+from benchmark.sensor import kernel as sensor_kernel
+from benchmark.core.frames import phone_rotation, quat_from_matrix, rotvec_to_matrix
 from benchmark.scene import load_scene, scene_from_dict
-from benchmark.seeds import rng
+from benchmark.core.seeds import rng
 from benchmark.sensor import Sensor, compose
 
 from scene_edits import base
@@ -115,7 +117,7 @@ def test_blob_stats_known_answer_and_nan_rows():
 
 
 def test_noise_table_merges_parts_and_resumes(tmp_path):
-    from benchmark.dataset import DatasetWriter
+    from benchmark.data.writer import DatasetWriter
     scene = load_scene("scenes/ci-small.yaml")
     by_pose: dict = {}
     for fr in P.plan(scene):
@@ -150,8 +152,8 @@ def _truth(frames):
 def test_frame_bound_tables_known_answers():
     """Isotropic covariances give the scalar-σ bound; the bias of a small pose perturbation's
     image displacement gives back that perturbation's position error."""
-    from benchmark.camera import Camera
-    from benchmark.geometry import LedMap
+    from benchmark.core.camera import Camera
+    from benchmark.core.frames import LedMap
     cam = Camera.from_spec(load_scene("scenes/ci-small.yaml").camera)
     X = np.array([[0.5 + 0.5 * (i % 3), 0.5 + 0.5 * (i // 3), 2.2] for i in range(9)])
     leds = LedMap(ids=np.arange(9), positions=X, radius_m=np.full(9, 0.05), frequency_hz=np.zeros(9))
@@ -187,8 +189,8 @@ def test_frame_bound_tables_known_answers():
 
 
 def test_frame_bound_falls_back_to_residuals_without_the_table():
-    from benchmark.camera import Camera
-    from benchmark.geometry import LedMap
+    from benchmark.core.camera import Camera
+    from benchmark.core.frames import LedMap
     cam = Camera.from_spec(load_scene("scenes/ci-small.yaml").camera)
     X = np.array([[0.5 + 0.5 * (i % 3), 0.5 + 0.5 * (i // 3), 2.2] for i in range(9)])
     leds = LedMap(ids=np.arange(9), positions=X, radius_m=np.full(9, 0.05), frequency_hz=np.zeros(9))
@@ -446,7 +448,7 @@ def test_a_dataset_without_the_table_gets_it_on_resume(tmp_path, caplog):
 
     scene = load_scene("scenes/ci-small.yaml")
     out = tmp_path / "ds"
-    P.render_dataset(scene, out, progress=False, max_poses=1)
+    rendering.render_dataset(scene, out, progress=False, max_poses=1)
     first = pd.read_csv(out / cn.TABLE)
     man = json.loads((out / "manifest.json").read_text())
     images = {k: (out / k).stat().st_mtime_ns for k in man["files"] if k.startswith("images/")}
@@ -455,7 +457,7 @@ def test_a_dataset_without_the_table_gets_it_on_resume(tmp_path, caplog):
     (out / cn.TABLE).unlink()
     (out / ".occbench.journal").unlink(missing_ok=True)
     with caplog.at_level(logging.WARNING, logger="occbench"):
-        P.render_dataset(scene, out, progress=False, max_poses=1)
+        rendering.render_dataset(scene, out, progress=False, max_poses=1)
     assert "centroid noise" in caplog.text
     again = pd.read_csv(out / cn.TABLE)
     pd.testing.assert_frame_equal(first, again)
@@ -464,7 +466,7 @@ def test_a_dataset_without_the_table_gets_it_on_resume(tmp_path, caplog):
 
 
 def test_a_photo_pipelines_covariance_is_pooled_over_the_pose_by_degrees_of_freedom():
-    from benchmark.centroid_noise import pool_pose
+    from benchmark.detect.noise_table import pool_pose
     g = np.random.default_rng(5)
     C = np.array([[0.04, 0.01], [0.01, 0.09]])
     rows_, samples = [], []
@@ -494,14 +496,14 @@ def test_panels_are_measured_by_plain_exposures_with_the_scenes_detector():
     the pose, with the detector settings its evaluation uses; ci-small (raw disks) by the
     first-order model; a photo pipeline by plain exposures."""
     panels, ci, photo = (load_scene(f"scenes/{n}.yaml") for n in ("office-panels", "ci-small", "paper-exp-realistic"))
-    assert not cn.linearised(panels.camera.sensor, P.detect_params(panels))
-    assert cn.linearised(ci.camera.sensor, P.detect_params(ci))
-    assert not cn.linearised(photo.camera.sensor, P.detect_params(photo))
+    assert not cn.linearised(panels.camera.sensor, params.detect_params(panels))
+    assert cn.linearised(ci.camera.sensor, params.detect_params(ci))
+    assert not cn.linearised(photo.camera.sensor, params.detect_params(photo))
     fr = P.plan(panels)[0]
     cam = P.scene_camera(panels)
     fn = cn.FrameNoise(panels, Sensor.from_spec(panels.camera, panels.render.scale), fr.pose, fr.active,
                        np.zeros((cam.height, cam.width), np.uint16))
-    assert fn.kw["params"] == P.detect_params(panels) and fn.kw["params"].shape_model == "any"
+    assert fn.kw["params"] == params.detect_params(panels) and fn.kw["params"].shape_model == "any"
     rows_ = [dict(frame_id=f, led_id=1, sigma_u_px=s, sigma_v_px=s, rho=0.0, bias_u_px=0.0, bias_v_px=0.0,
                   n_exposures=16, _plain=True) for f, s in ((0, 0.1), (1, 0.2))]
     pooled = cn.pose_rows(rows_)
@@ -513,9 +515,9 @@ def test_line_centres_are_the_detectors_panel_centres(yaw):
     """``detect.line_centres`` (no disk fits) gives :func:`detect`'s ids and centres for panels
     (``shape_model='any'``), bit for bit: striped panels with noise, two of them in one image,
     with a frame's levels and without."""
-    from benchmark.camera import Camera
+    from benchmark.core.camera import Camera
     from benchmark.detect import DetectParams, detect, line_centres
-    from benchmark.geometry import LedMap
+    from benchmark.core.frames import LedMap
     from test_led_shapes import _striped
     cam = Camera.from_spec(load_scene("scenes/ci-small.yaml").camera, 0.5)
     leds = LedMap(np.arange(2), np.zeros((2, 3)), np.full(2, 0.1), np.zeros(2))
@@ -558,9 +560,9 @@ def test_frame_levels_are_what_a_detection_reports():
     ``detect(levels_out=...)`` gives: a synthetic striped frame, one with no blob, and one whose
     background rises across it (a window-lit wall), where panels' noise (``shape_model='any'``)
     comes from nearby pixels' differences, below the whole frame's MAD."""
-    from benchmark.camera import Camera
+    from benchmark.core.camera import Camera
     from benchmark.detect import DetectParams, detect, frame_levels
-    from benchmark.geometry import LedMap
+    from benchmark.core.frames import LedMap
     from test_led_shapes import _striped
     cam = Camera.from_spec(load_scene("scenes/ci-small.yaml").camera, 0.5)
     leds = LedMap(np.arange(2), np.zeros((2, 3)), np.full(2, 0.1), np.zeros(2))
@@ -582,7 +584,7 @@ def test_the_bound_leaves_cut_blobs_out_where_every_solver_does():
     """A frame with 4 whole blobs and a cut one: the bound's LEDs are the 4 whole ones (every
     built-in solver then leaves the cut one out); with 3 whole ones the cut one stays (a 4-LED
     solver uses it, and its noise is unknown: the frame's bound is NaN); blobs without id never."""
-    from benchmark.bound import SPARE_CUT_LEDS, whole_where_enough
+    from benchmark.score.bound import SPARE_CUT_LEDS, whole_where_enough
     assert SPARE_CUT_LEDS == 4
     det = pd.DataFrame({"frame_id": [0] * 6 + [1] * 4, "led_id": [0, 1, 2, 3, 4, -1, 0, 1, 2, 3],
                         "truncated": [0, 0, 0, 0, 1, 0, 0, 0, 0, 1]})

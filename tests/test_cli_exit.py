@@ -13,10 +13,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from benchmark import cli
-from benchmark.camera import Camera
-from benchmark.cli import EXIT_CODES, main
-from benchmark.dataset import DatasetWriter
+from benchmark.run import cli
+from benchmark.core.camera import Camera
+from benchmark.run.cli import EXIT_CODES, main
+from benchmark.data.writer import DatasetWriter
 from scene_edits import edit
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -106,7 +106,7 @@ def test_other_os_errors_are_bugs(tmp_path, capsys, monkeypatch, exc):
 def _fake_regeneration(monkeypatch, change):
     """`leaderboard --check` regenerates into a temporary folder: here that writes the committed
     ci-small figures again, edited by ``change`` (a fresh run that drifted), instead of rendering."""
-    from benchmark import leaderboard as lb
+    from benchmark.run import leaderboard as lb
 
     def regenerate(results, data, scenes, **_kw):
         for name in scenes:

@@ -4,8 +4,11 @@ import os
 
 import pytest
 
-from benchmark.dataset import (DatasetError, DatasetWriter, atomic_write, open_dataset, read_table,
-                               safe_relpath)
+from benchmark.core.exceptions import DatasetError
+from benchmark.data.reader import open_dataset, read_table
+from benchmark.data.writer import DatasetWriter
+from benchmark.data.store import atomic_write
+from benchmark.data.files import safe_relpath
 from benchmark.scene import load_scene
 
 
@@ -34,7 +37,7 @@ def test_writer_records_hashes_and_detects_tampering(tmp_path):
 
 
 def test_writer_resumes_only_what_the_same_producer_began(tmp_path, monkeypatch, caplog):
-    import benchmark.dataset as DS
+    from benchmark.data import manifest as DS
     scene = load_scene("scenes/ci-small.yaml")
     w = DatasetWriter(tmp_path / "ds", scene)
     w.write("images/frame_000000.png", b"abc")

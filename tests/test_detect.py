@@ -10,9 +10,11 @@ import pytest
 
 from benchmark import detect as D
 from benchmark import sensor as S
-from benchmark.camera import Camera
-from benchmark.geometry import LedMap, led_map, poses, phone_rotation
-from benchmark.scene import SCENES_DIR, _read_yaml, rng, scene_from_dict
+from benchmark.core.camera import Camera
+from benchmark.core.frames import LedMap, phone_rotation
+from benchmark.world.geometry import led_map, poses
+from benchmark.scene import SCENES_DIR, _read_yaml, scene_from_dict
+from benchmark.core.seeds import rng
 
 from synthetic import disk_layer, projected_centres, scene_layers
 
@@ -187,7 +189,7 @@ def test_flux_of_a_tone_mapped_image_is_summed_in_linear_dn():
     """A gamma-encoded frame (a phone's JPEG tone curve) told its curve gives the linear frame's
     flux back; summed encoded values are not proportional to the light (twice the light gives
     1.5 times their background-subtracted sum here)."""
-    from benchmark.photometry import ToneCurve
+    from benchmark.core.photometry import ToneCurve
     cam = one_led_camera()
     R, C, centre = phone_rotation(0.1, 0.05, 0.4), np.zeros(3), np.array([0.1, -0.05, 2.0])
     disk = disk_layer(cam, R, C, centre, 6.0 * 2.0 / cam.fx, 1.0, ss=8)
@@ -316,7 +318,7 @@ def test_detect_file_errors(tmp_path, ci):
 
 def test_decoded_ook_packets():
     """OOK ids through the whole detector: a blob spanning more than one packet."""
-    from benchmark.occ import ChipSequence, line_weights, ook_packet
+    from benchmark.world.occ import ChipSequence, line_weights, ook_packet
     from benchmark.scene import ModOok
 
     cam = one_led_camera(400, 300)

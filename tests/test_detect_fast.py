@@ -9,9 +9,11 @@ import pytest
 
 from benchmark import detect as D
 from benchmark import sensor as S
-from benchmark.camera import Camera
-from benchmark.geometry import LedMap, led_map, phone_rotation, poses
-from benchmark.scene import SCENES_DIR, _read_yaml, rng, scene_from_dict
+from benchmark.core.camera import Camera
+from benchmark.core.frames import LedMap, phone_rotation
+from benchmark.world.geometry import led_map, poses
+from benchmark.scene import SCENES_DIR, _read_yaml, scene_from_dict
+from benchmark.core.seeds import rng
 
 from synthetic import disk_layer, projected_centres, scene_layers
 
@@ -132,7 +134,7 @@ def test_photo_regions_equal_the_whole_frame(size):
     from phone_photos import phone_photo
     from test_phone_photos import camera_for, luxapose_leds
 
-    from benchmark.detect.background import prepare
+    from benchmark.detect.frame import prepare
 
     rois = D.DetectParams(roi_min_pixels=0)
     took = []

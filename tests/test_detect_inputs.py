@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from benchmark import detect as D
-from benchmark.camera import Camera
-from benchmark.errors import DetectError, OccbenchError
-from benchmark.geometry import LedMap
+from benchmark.core.camera import Camera
+from benchmark.core.exceptions import DetectError, OccbenchError
+from benchmark.core.frames import LedMap
 
 CAMERA = {"K": [[300.0, 0, 199.5], [0, 300.0, 149.5], [0, 0, 1]], "distortion": [0.0] * 5,
           "resolution_px": [400, 300], "row_time_s": 2e-5}
@@ -207,7 +207,7 @@ def test_bad_led_rows_are_named(files, csv, words):
 # ----------------------------------------------------------------------------------- the CLI
 @pytest.mark.parametrize("case", ["row_time", "shared", "lens", "bomb", "unreadable", "duplicate"])
 def test_occbench_detect_exits_2_with_one_line(files, capsys, case):
-    from benchmark.cli import main
+    from benchmark.run.cli import main
 
     d, write = files
     img, cam, leds = d / "img.png", d / "camera.json", d / "leds.csv"

@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from benchmark import errors_model as em
-from benchmark.camera import Camera
-from benchmark.geometry import led_map
-from benchmark.scene import SceneError, load_scene, scene_from_dict
+from benchmark.world import errors as em
+from benchmark.core.camera import Camera
+from benchmark.world.geometry import led_map
+from benchmark.core.exceptions import SceneError
+from benchmark.scene import load_scene, scene_from_dict
 from scene_edits import base
 
 N = 4000      # Monte Carlo draws per check

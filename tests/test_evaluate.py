@@ -1,4 +1,4 @@
-"""Scoring, metrics and the Cramér–Rao bound (benchmark/scoring.py): known answers.
+"""Scoring, metrics and the Cramér–Rao bound (benchmark/score/metrics.py): known answers.
 
 The bound is checked against a Monte Carlo run of an efficient estimator: the maximum-likelihood
 pose (Gauss–Newton over the full 6-DoF pose, from a perturbed start) from noisy projections with
@@ -13,9 +13,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmark import scoring as ev
-from benchmark.camera import Camera
-from benchmark.geometry import LedMap, Pose, phone_rotation, quat_from_matrix, rot_z
+from benchmark.score import metrics as ev
+from benchmark.core.camera import Camera
+from benchmark.core.frames import LedMap, Pose, phone_rotation, quat_from_matrix, rot_z
 
 
 # ------------------------------------------------------------------------------------- scoring

@@ -3,8 +3,8 @@ import json
 
 import pytest
 
-from benchmark.cli import main
-from benchmark.executor import IN_FLIGHT_PER_WORKER, run_tasks
+from benchmark.run.cli import main
+from benchmark.run.executor import IN_FLIGHT_PER_WORKER, run_tasks
 
 pytest.importorskip("distributed")
 
@@ -14,7 +14,7 @@ TINY = ["--scale", "0.25", "--spp", "4"]     # ci-small: 4 poses, 8 frames
 @pytest.mark.slow   # 90 s on the 2-core machine (a dask cluster's three layouts); the store and resume tests run the pool
 def test_local_pool_and_dask_give_identical_datasets_whoever_writes(tmp_path, monkeypatch):
     """Bytes back to the client or written by the workers: the same manifest, the same files."""
-    from benchmark.dataset import DatasetWriter
+    from benchmark.data.writer import DatasetWriter
 
     client_wrote = []            # images this process received and wrote
     write = DatasetWriter.write
@@ -47,8 +47,8 @@ def test_local_pool_and_dask_give_identical_datasets_whoever_writes(tmp_path, mo
 
 
 def test_auto_writes_are_the_workers_only_where_they_share_this_file_system():
-    from benchmark.errors import UsageError
-    from benchmark.pipeline import worker_writes
+    from benchmark.core.exceptions import UsageError
+    from benchmark.run.rendering import worker_writes
 
     assert not worker_writes("auto", "local", None, None)
     assert not worker_writes("auto", "local", 1, None)
@@ -91,7 +91,7 @@ def test_dask_retries_failed_tasks_and_bounds_what_is_in_flight(tmp_path, monkey
 
 
 def test_local_pool_runs_every_task_through_its_window(monkeypatch):
-    from benchmark import executor
+    from benchmark.run import executor
 
     got, seen = {}, []
 
@@ -111,21 +111,22 @@ def test_local_pool_runs_every_task_through_its_window(monkeypatch):
 def test_render_path_honours_the_per_worker_thread_count(monkeypatch):
     import drjit as dr
 
-    from benchmark import pipeline
+    from benchmark.run import rendering
+    from benchmark.run import plan
     from benchmark.scene import scene_from_dict, load_scene
 
     d = load_scene("scenes/ci-small.yaml").to_dict()
     d["render"].update(scale=0.25, spp=4)
     scene = scene_from_dict(d)
-    frames = pipeline.plan(scene)[:1]
+    frames = plan.plan(scene)[:1]
     before = dr.thread_count()
     try:
         monkeypatch.setenv("OCCBENCH_DRJIT_THREADS", "1")
-        files = pipeline.render_pose_frames(scene, frames[0].pose, frames)
-        from benchmark.centroid_noise import part_name
+        files = rendering.render_pose_frames(scene, frames[0].pose, frames)
+        from benchmark.detect.noise_table import part_name
         assert dr.thread_count() == 1 and list(files) == [frames[0].image, part_name(frames[0].pose.pose_id)]
         monkeypatch.setenv("OCCBENCH_DRJIT_THREADS", "zero")
         with pytest.raises(ValueError, match="OCCBENCH_DRJIT_THREADS"):
-            pipeline.render_pose_frames(scene, frames[0].pose, frames)
+            rendering.render_pose_frames(scene, frames[0].pose, frames)
     finally:
         dr.set_thread_count(before)

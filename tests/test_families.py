@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 import yaml
 
-from benchmark import geometry
-from benchmark.cli import main
-from benchmark.dataset import open_dataset
-from benchmark.scene import CAMERAS_DIR, SceneError, load_scene, scene_from_dict
+from benchmark.world import geometry
+from benchmark.core import frames
+from benchmark.run.cli import main
+from benchmark.data.reader import open_dataset
+from benchmark.scene import CAMERAS_DIR, load_scene, scene_from_dict
+from benchmark.core.exceptions import SceneError
 
 
 def base():
@@ -100,7 +102,7 @@ def test_random_poses_count_ranges_and_yaw():
     assert len(P) == 3000 and len(geometry.frames_of(s)) == 3000 * len(s.leds.led_counts)
     for k, (lo, hi) in enumerate([(0.5, 1.5), (0.6, 0.9), (0.0, 1.2)]):
         assert lo <= C[:, k].min() < lo + 0.01 and hi - 0.01 < C[:, k].max() <= hi
-    yaw = np.degrees([geometry.imu_from_rotation(p.R_wc)[1] for p in P])
+    yaw = np.degrees([frames.imu_from_rotation(p.R_wc)[1] for p in P])
     assert -30 <= yaw.min() < -29 and 29 < yaw.max() <= 30          # flat phones: yaw is the heading
     d = random_poses(margin_m=0.5)                                      # default x, y: the room less a margin
     C = np.array([p.C for p in geometry.poses(d)])

@@ -9,10 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmark.camera import Camera
-from benchmark.geometry import LedMap
-from benchmark.harness import FrameResult, Plugin, log_tail, plugin, prepare, run_solver, run_solvers, validate
-from benchmark.records import Detections, Estimate, Observation
+from benchmark.core.camera import Camera
+from benchmark.core.frames import LedMap
+from benchmark.solve.harness import (
+    FrameResult,
+    Plugin,
+    log_tail,
+    plugin,
+    prepare,
+    run_solver,
+    run_solvers,
+    validate)
+from benchmark.core.records import Detections, Estimate, Observation
 
 HERE = Path(__file__).resolve()
 
@@ -141,7 +149,7 @@ def test_a_solver_that_cannot_be_built_fails_every_frame_with_the_reason():
 
 
 def test_auto_runs_builtins_inline_and_plugins_in_a_worker():
-    from solvers import make_solver
+    from benchmark.solve.registry import make_solver
 
     # a built-in inline: no worker (its pid is ours); a file plug-in in a worker
     res = run_solver(make_solver("pnp_sqpnp"), [_obs("x")], timeout_s=5)
@@ -162,9 +170,10 @@ def test_worker_overhead_per_frame_is_small():
 def test_run_solvers_gives_what_each_solver_gives_alone():
     """The built-ins spread over worker processes, frames in chunks; a plug-in in its own worker:
     the same results, in order, as one run_solver per solver."""
-    from benchmark.geometry import led_map, poses, visible
+    from benchmark.world.geometry import led_map, poses
+    from benchmark.core.frames import visible
     from benchmark.scene import load_scene
-    from solvers import make_solver
+    from benchmark.solve.registry import make_solver
 
     scene = load_scene("paper-sim")
     cam, leds = Camera.from_spec(scene.camera, 0.25), led_map(scene)
@@ -187,7 +196,8 @@ def test_run_solvers_gives_what_each_solver_gives_alone():
 
 @pytest.mark.parametrize("bad", ["nope", f"{HERE}:Missing", "/no/such/file.py:X"])
 def test_unknown_solvers_are_user_errors(bad):
-    from solvers import SolverError, make_solver
+    from benchmark.core.exceptions import SolverError
+    from benchmark.solve.registry import make_solver
 
     with pytest.raises(SolverError):
         make_solver(bad)
@@ -223,7 +233,7 @@ def test_log_tail_gives_the_last_lines_clean_and_short(tmp_path):
 
 
 def test_a_missing_class_is_refused_at_once_and_a_plugin_is_named_by_its_name(tmp_path):
-    from solvers import SolverError
+    from benchmark.core.exceptions import SolverError
 
     with pytest.raises(SolverError, match=r"test_harness.py:Nope: .* has no Nope"):
         prepare([f"{HERE}:Nope"])

@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from benchmark.cli import main
+from benchmark.run.cli import main
 from scene_edits import base, edit
 
 TINY = ["--scale", "0.25", "--spp", "4", "--poses", "1"]
@@ -389,7 +389,7 @@ PLUGINS = textwrap.dedent('''
     """Misbehaving solvers: each misbehaves on frame 0 and answers on frame 1."""
     import ctypes, os, time
     import numpy as np
-    from benchmark.records import Estimate
+    from benchmark.core.records import Estimate
 
     class _Base:
         inputs = "bearings"
@@ -498,7 +498,7 @@ LOUD = textwrap.dedent('''
     """Plug-ins that print: a lot (with terminal escapes), then crash, or fail to build."""
     import os, sys
     import numpy as np
-    from benchmark.records import Estimate
+    from benchmark.core.records import Estimate
 
     class Loud:
         name = "loud"
@@ -542,7 +542,7 @@ def loud_run(tiny, tmp_path_factory):
     plugin = tmp / "loud.py"
     plugin.write_text(LOUD)
     out = tmp / "report"
-    args = [sys.executable, "-m", "benchmark.cli", "--quiet", "evaluate", str(tiny), "--out", str(out),
+    args = [sys.executable, "-m", "benchmark.run.cli", "--quiet", "evaluate", str(tiny), "--out", str(out),
             "--solver", "pnp_sqpnp"]
     for cls in ("Loud", "CrashesAfterPrinting", "PrintsThenFailsToBuild", "ReadsImage"):
         args += ["--solver", f"{plugin}:{cls}"]
@@ -598,7 +598,7 @@ def test_plugins_are_named_by_their_name_attribute(loud_run):
 
 
 def test_an_image_solver_gets_the_frames_image(loud_run, tiny):
-    from benchmark.dataset import open_dataset
+    from benchmark.data.reader import open_dataset
     from benchmark.sensor import decode
 
     _, _, out = loud_run
@@ -637,15 +637,15 @@ def _png_declaring(w, h):
 def test_a_dataset_frame_declaring_100000_x_100000_px_is_2_naming_it(tiny, tmp_path, monkeypatch, capsys):
     """Swapped after the dataset was opened (its header is checked there too): refused before
     OpenCV decodes it, naming the file."""
-    from benchmark import pipeline
-    from benchmark.dataset import open_dataset
+    from benchmark.run import evaluation
+    from benchmark.data.reader import open_dataset
 
     ds_dir = tmp_path / "ds"
     shutil.copytree(tiny, ds_dir)
     ds = open_dataset(ds_dir)
     bomb = ds_dir / "images" / "frame_000001.png"
     bomb.write_bytes(_png_declaring(100_000, 100_000))
-    monkeypatch.setattr(pipeline, "open_dataset", lambda *_a, **_k: ds)
+    monkeypatch.setattr(evaluation, "open_dataset", lambda *_a, **_k: ds)
     out = tmp_path / "r"
     assert main(["--quiet", "evaluate", str(ds_dir), "--out", str(out), "--solver", "pnp_sqpnp"]) == 2
     err = one_line_error(capsys)
@@ -654,7 +654,7 @@ def test_a_dataset_frame_declaring_100000_x_100000_px_is_2_naming_it(tiny, tmp_p
 
 
 def test_opencvs_own_refusal_is_a_detect_error_naming_the_file(tmp_path):
-    from benchmark.errors import DetectError
+    from benchmark.core.exceptions import DetectError
     from benchmark.sensor import decode
 
     p = tmp_path / "bomb.png"
@@ -666,7 +666,8 @@ def test_opencvs_own_refusal_is_a_detect_error_naming_the_file(tmp_path):
 def test_a_read_only_dataset_folder_is_2_naming_the_lock(tmp_path, monkeypatch, capsys):
     import errno
 
-    from benchmark import dataset
+    from benchmark.data import writer as dataset
+    from benchmark.data import reader
 
     real_open = os.open
 
@@ -674,7 +675,7 @@ def test_a_read_only_dataset_folder_is_2_naming_the_lock(tmp_path, monkeypatch, 
         if str(path).endswith(dataset.LOCK):
             raise OSError(errno.EROFS, "Read-only file system", str(path))
         return real_open(path, *a, **k)
-    monkeypatch.setattr(dataset.os, "open", read_only)
+    monkeypatch.setattr(reader.os, "open", read_only)
     out = tmp_path / "ro"
     assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(out), *TINY]) == 2
     assert one_line_error(capsys) == f"occbench: error: {out / dataset.LOCK}: Read-only file system"

@@ -16,9 +16,10 @@ import os
 import numpy as np
 import pytest
 
-from benchmark.camera import Camera
-from benchmark.geometry import led_map, poses, visible
-from benchmark.photometry import shape_radiance
+from benchmark.core.camera import Camera
+from benchmark.world.geometry import led_map, poses
+from benchmark.core.frames import visible
+from benchmark.core.photometry import shape_radiance
 from benchmark.scene import load_scene, scene_from_dict
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -87,7 +88,7 @@ def test_shapes_validate_and_a_disk_scene_dumps_as_before():
     s = shaped(SHAPES["rectangle"], yaw=30)
     assert s.leds.shape.radius_m == pytest.approx(np.hypot(0.15, 0.1))
     assert s.to_dict()["leds"]["yaw_deg"] == 30
-    from benchmark.errors import SceneError
+    from benchmark.core.exceptions import SceneError
     for bad, why in (({"type": "ring", "inner_radius_m": 0.1, "outer_radius_m": 0.05}, "inner_radius_m"),
                      ({"type": "linear", "length_m": 0.4, "width_m": 0.2}, "width_m"),
                      ({"type": "rectangle", "size_m": [0.6, 0.6]}, "overlap")):
@@ -98,7 +99,7 @@ def test_shapes_validate_and_a_disk_scene_dumps_as_before():
 
 
 def test_radiance_is_flux_over_area():
-    from benchmark.photometry import LUMINOUS_EFFICACY_LM_PER_W as K
+    from benchmark.core.photometry import LUMINOUS_EFFICACY_LM_PER_W as K
     for name, sh in SHAPES.items():
         s = shaped(sh).leds.shape
         assert shape_radiance(450.0, s) == pytest.approx(450.0 / (K * np.pi * s.area_m2), rel=1e-12)
@@ -110,7 +111,7 @@ def test_visible_uses_the_fixture_normal():
     "below the LED", would say both)."""
     from dataclasses import replace
 
-    from benchmark.geometry import Pose
+    from benchmark.core.frames import Pose
     s = shaped(SHAPES["disk"], tilt_deg=10)
     lm = led_map(s)
     assert lm.normals is not None and np.all(lm.normals[:, 2] < -0.9)
@@ -206,12 +207,12 @@ def _striped(cx, cy, shape, period, phase, H=240, W=320, ss=8, box=40):
     (("ring", 6.0, 12.0), "disk", 0.1, None)])        # disk fit 0.01/0.06 (any: 0.05/0.82)
 def test_detector_centre_of_striped_panels_and_rings(shape, model, rms_max, rms_disk_min):
     """Over the stripes' phase (16 phases of an 8-line period): the detector's centre against
-    the blob's exact image centroid, for the model :func:`benchmark.pipeline.detect_params`
+    the blob's exact image centroid, for the model :func:`benchmark.detect.params.detect_params`
     picks, unbiased (the mean over phases) and within ``rms_max`` px rms per axis; on a panel the
     disk fit errs by more than ``rms_disk_min`` along the stripes."""
     from benchmark import detect as D
     from benchmark.detect import DetectParams
-    from benchmark.geometry import LedMap
+    from benchmark.core.frames import LedMap
     cam = Camera.from_spec(load_scene(os.path.join(ROOT, "scenes", "ci-small.yaml")).camera, 0.5)
     leds = LedMap(np.arange(1), np.zeros((1, 3)), np.full(1, 0.1), np.zeros(1))
     err = {"disk": [], "any": []}
@@ -246,9 +247,9 @@ def profiled(shape=SHAPES["disk"]):
 
 
 def test_diffuser_validates_and_normalises_the_flux():
-    from benchmark.errors import SceneError
-    from benchmark.photometry import LUMINOUS_EFFICACY_LM_PER_W as K
-    from benchmark.photometry import profile_integral
+    from benchmark.core.exceptions import SceneError
+    from benchmark.core.photometry import LUMINOUS_EFFICACY_LM_PER_W as K
+    from benchmark.core.photometry import profile_integral
     assert "diffuser" not in shaped(SHAPES["disk"]).to_dict()["leds"]
     for bad, why in (({"type": "table", "angles_deg": [0, 90], "relative_intensity": [1, 0.2]}, "0 at 90"),
                      ({"type": "table", "angles_deg": [0, 50, 40, 90], "relative_intensity": [1, 1, 1, 0]},
@@ -288,7 +289,7 @@ def test_profiled_fixture_shows_its_radiance_at_its_angle(profiled_render):
     L₀ t(θ) / (t(0) cos θ) at the angle θ of its own ray from the fixture's normal."""
     import scipy.ndimage as ndi
     scene, cam, r, R, builder = profiled_render
-    from benchmark.geometry import Pose, phone_rotation
+    from benchmark.core.frames import Pose, phone_rotation
     L0 = shape_radiance(scene.leds.luminous_flux_lm, scene.leds.shape, scene.leds.diffuser)
     # a phone off to one side and tilted, so that the LEDs are seen from 20-50 degrees
     pose = Pose(0, np.array([0.2, 0.3, 0.6]), phone_rotation(0.3, np.radians(35), np.radians(50)))
@@ -322,7 +323,7 @@ def test_profiled_fixture_lights_the_floor_by_its_intensity(profiled_render):
     """Next-event estimation from the floor: the floor's radiance (one bounce: max_depth 2) is
     ρ/π ∫ L(θ_e) cos θ_e cos θ_r / r² dA over the fixture, integrated here in numpy."""
     scene, cam, r, R, builder = profiled_render
-    from benchmark.geometry import Pose, rot_x
+    from benchmark.core.frames import Pose, rot_x
     lm = led_map(scene)
     p = lm.positions[4]
     pose = Pose(0, np.array([p[0], p[1], 1.0]), rot_x(np.pi))   # looking straight down

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from benchmark.cli import main
+from benchmark.run.cli import main
 from scene_edits import base
 
 psutil = pytest.importorskip("psutil")
@@ -45,13 +45,13 @@ CASES = {
     ''',
     # the same, where PR_SET_PDEATHSIG is not available: the parent-watch thread
     "builtin pool, watch thread": '''
-        import benchmark.lifetime, solvers.pnp
-        benchmark.lifetime.parent_death_signal = lambda: False
+        import benchmark.core.lifetime, solvers.pnp
+        benchmark.core.lifetime.parent_death_signal = lambda: False
         solvers.pnp.PnpSqpnp.solve = hold
     ''',
-    # detection's pool (pipeline.detect_frames), here forced on for two small frames
+    # detection's pool (run.observe.detect_frames), here forced on for two small frames
     "detection pool": '''
-        import benchmark.pipeline as P
+        import benchmark.run.observe as P
         P.DETECT_POOL_MIN_PX = 0
         P._detect_task = hold
         os.environ["OCCBENCH_DETECT_WORKERS"] = "2"
@@ -117,7 +117,7 @@ def test_sigkill_of_evaluate_leaves_no_pool_worker(tiny, tmp_path, case):
     mark = tmp_path / "mark"
     mark.mkdir()
     script = PRELUDE + textwrap.dedent(CASES[case]) + textwrap.dedent(f'''
-        from benchmark.cli import main
+        from benchmark.run.cli import main
         sys.exit(main(["--quiet", "evaluate", {str(tiny)!r}, "--out", {str(tmp_path / "r")!r},
                        "--solver", "pnp_sqpnp"]))
     ''')
@@ -136,7 +136,7 @@ def test_sigkill_of_evaluate_leaves_no_plugin_worker(tiny, tmp_path):
             def solve(self, obs):
                 hold()
     '''))
-    cmd = [sys.executable, "-m", "benchmark.cli", "--quiet", "evaluate", str(tiny), "--out",
+    cmd = [sys.executable, "-m", "benchmark.run.cli", "--quiet", "evaluate", str(tiny), "--out",
            str(tmp_path / "r"), "--timeout", "1000", "--solver", f"{plugin}:Holds"]
     _kill_and_check(cmd, _markers(mark, 1), tmp_path, want=2)
 
@@ -148,7 +148,7 @@ def test_sigkill_of_render_leaves_no_pool_worker(tmp_path):
     scene = tmp_path / "scene.yaml"
     scene.write_text(yaml.safe_dump(d))
     out = tmp_path / "ds"
-    cmd = [sys.executable, "-m", "benchmark.cli", "--quiet", "render", str(scene), "--out", str(out),
+    cmd = [sys.executable, "-m", "benchmark.run.cli", "--quiet", "render", str(scene), "--out", str(out),
            "--scale", "0.25", "--spp", "4", "--workers", "2"]
     # the first pose written: both workers are past their start, rendering the next ones
     _kill_and_check(cmd, lambda: any((out / "images").glob("*.png")), tmp_path, want=2)

@@ -11,10 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmark.camera import Camera
+from benchmark.core.camera import Camera
 from benchmark.detect import DetectInputs
-from benchmark.geometry import LedMap, imu_from_rotation, phone_rotation
-from benchmark.locate import locate, ypr_deg
+from benchmark.core.frames import LedMap, imu_from_rotation, phone_rotation
+from benchmark.run.locate import locate, ypr_deg
 
 from phone_photos import pose_photo
 
@@ -116,7 +116,7 @@ def write_leds(path, pos, ids=None):
 
 
 def run(files, *extra, photo_name="photo.jpg", leds="leds.csv"):
-    from benchmark.cli import main
+    from benchmark.run.cli import main
 
     return main(["locate", str(files / photo_name), "--camera", str(files / "camera.json"),
                  "--leds", str(files / leds), *extra])
@@ -179,7 +179,7 @@ def test_mirrored_map_is_named(files, capsys):
 def test_mirrored_map_of_lights_at_several_heights():
     """LEDs at several heights: no pose at all explains the photo with the mirrored map, and the
     map mirrored back (x negated) fits it; the error says so."""
-    from benchmark.errors import DetectError
+    from benchmark.core.exceptions import DetectError
 
     pos = POS.copy()
     pos[:, 2] = [2.6, 3.0, 2.7, 2.95, 2.8, 2.65]

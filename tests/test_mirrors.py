@@ -1,4 +1,4 @@
-"""The LEDs' mirror images in the room's glossy planes (issue 18; benchmark.mirrors): the ground
+"""The LEDs' mirror images in the room's glossy planes (issue 18; benchmark.world.mirrors): the ground
 truth's list of them, a whiteboard in the schema, and what the evaluator reports about the frames
 that show one.
 
@@ -17,11 +17,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmark import scoring
-from benchmark.geometry import led_map
-from benchmark.mirrors import images_in_view, mirrors
-from benchmark.pipeline import plan, truth_tables
-from benchmark.scene import SceneError, load_scene, scene_from_dict
+from benchmark.score import metrics as scoring
+from benchmark.world.geometry import led_map
+from benchmark.world.mirrors import images_in_view, mirrors
+from benchmark.run.plan import plan, truth_tables
+from benchmark.core.exceptions import SceneError
+from benchmark.scene import load_scene, scene_from_dict
 
 sys.path.insert(0, os.path.dirname(__file__))
 from mirror_scenes import BOARD_T, ROOT, ci_dict, cv2_project, mirror_scene, mirrored  # noqa: E402

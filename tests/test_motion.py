@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from benchmark import motion as M
-from benchmark.camera import Camera
-from benchmark.geometry import Pose, led_map, poses, visible
-from benchmark.scene import led_radiance, load_scene, scene_from_dict
+from benchmark.world import motion as M
+from benchmark.core.camera import Camera
+from benchmark.core.frames import Pose, visible
+from benchmark.world.geometry import led_map, poses
+from benchmark.core.photometry import led_radiance
+from benchmark.scene import load_scene, scene_from_dict
 
 pytest.importorskip("mitsuba")
 import benchmark.render as R  # noqa: E402

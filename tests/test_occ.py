@@ -4,8 +4,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmark.occ import (HEADER, ChipSequence, SquareWave, decode_frequency, decode_ook,
-                           led_waveforms, line_weights, ook_packet, packet_chips)
+from benchmark.world.occ import (
+    HEADER,
+    ChipSequence,
+    SquareWave,
+    decode_frequency,
+    decode_ook,
+    led_waveforms,
+    line_weights,
+    ook_packet,
+    packet_chips)
 from benchmark.scene import ModFrequency, ModOok
 
 

@@ -4,12 +4,13 @@ import pandas as pd
 import pytest
 import yaml
 
-from benchmark import occluders
-from benchmark.cli import main
-from benchmark.dataset import open_dataset
-from benchmark.scene import SceneError, Texture, load_scene, scene_from_dict
+from benchmark.scene import solids as occluders
+from benchmark.run.cli import main
+from benchmark.data.reader import open_dataset
+from benchmark.core.exceptions import SceneError
+from benchmark.scene import Texture, load_scene, scene_from_dict
 from benchmark.sensor import decode
-from benchmark.textures import reflectance_map
+from benchmark.render.textures import reflectance_map
 
 
 def base():
@@ -83,10 +84,11 @@ def test_ground_truth_visibility_accounts_for_furniture(furnished):
     ds = furnished
     _, lp = ds.truth()
     lp = lp[lp.frame_id == 1]          # all nine LEDs on
-    from benchmark import geometry
+    from benchmark.core import frames
+    from benchmark.world import geometry
     pose = geometry.poses(ds.scene)[0]
     hidden = occluders.occluded(ds.scene, pose, ds.leds)
-    in_view = geometry.visible(ds.camera, pose, ds.leds)
+    in_view = frames.visible(ds.camera, pose, ds.leds)
     assert hidden[in_view].sum() >= 2 and (~hidden[in_view]).sum() >= 2, (hidden, in_view)
     np.testing.assert_array_equal(lp.sort_values("led_id").visible.to_numpy(bool), in_view & ~hidden)
     gt, _ = ds.truth()

@@ -8,10 +8,11 @@ import os
 
 import numpy as np
 
-from benchmark import geometry as G
-from benchmark import leaderboard as lb
-from benchmark.camera import Camera
-from benchmark.pipeline import plan
+from benchmark.world import geometry as G
+from benchmark.core import frames
+from benchmark.run import leaderboard as lb
+from benchmark.core.camera import Camera
+from benchmark.run.plan import plan
 from benchmark.scene import load_scene, scene_from_dict
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -58,19 +59,19 @@ def test_the_wide_front_camera_has_its_published_field_of_view():
 
 
 def test_the_panels_in_view_are_as_the_header_says():
-    """Whole panels in view (benchmark.geometry.visible) over the preset's poses: 2.85 on
+    """Whole panels in view (benchmark.core.frames.visible) over the preset's poses: 2.85 on
     average, 60 % of the frames with 3 or more (as the file's header states)."""
     s = load_scene(SCENE)
     cam, leds = Camera.from_spec(s.camera, 1.0), G.led_map(s)
-    n = np.array([G.visible(cam, p, leds).sum() for p in G.poses(s)])
+    n = np.array([frames.visible(cam, p, leds).sum() for p in G.poses(s)])
     assert n.sum() == 57 and np.mean(n >= 3) == 0.6
 
 
 def test_the_whiteboards_mirror_images_are_as_the_header_says():
-    """Frames with a panel's mirror image in view (benchmark.mirrors, the ground truth's mirror
+    """Frames with a panel's mirror image in view (benchmark.world.mirrors, the ground truth's mirror
     geometry): 2 of the preset's 20 poses, 32 of 200 (16 %), all in the whiteboard, none whole
     (the board's edge or the frame's cuts each); the glossy table and floor show none."""
-    from benchmark.mirrors import images_in_view
+    from benchmark.world.mirrors import images_in_view
     s = load_scene(SCENE)
     board = next(i for i, f in enumerate(s.room.furniture) if f.type == "board")
     assert s.room.furniture[board].glossy

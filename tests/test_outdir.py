@@ -10,8 +10,10 @@ import os
 import pandas as pd
 import pytest
 
-from benchmark import outdir, pipeline, report
-from benchmark.cli import main
+from benchmark import report
+from benchmark.run import outdir
+from benchmark.run import evaluation
+from benchmark.run.cli import main
 
 TINY = ["--scale", "0.25", "--spp", "4", "--poses", "1"]
 
@@ -45,7 +47,7 @@ def one_line(capsys):
 def no_detection(monkeypatch):
     def fail(*_a, **_k):
         raise AssertionError("detection ran before the output path was checked")
-    monkeypatch.setattr(pipeline, "detect_frames", fail)
+    monkeypatch.setattr(evaluation, "detect_frames", fail)
 
 
 def test_a_second_run_replaces_the_whole_folder(tiny, tmp_path):
@@ -81,7 +83,7 @@ def test_ctrl_c_during_solving_leaves_the_old_folder(tiny, tmp_path, monkeypatch
 
     def interrupted(*_a, **_k):
         raise KeyboardInterrupt
-    monkeypatch.setattr(pipeline, "solve", interrupted)
+    monkeypatch.setattr(evaluation, "solve", interrupted)
     assert evaluate(tiny, out, "pnp_epnp") == 130
     assert snapshot(out) == before and leftovers(tmp_path) == []
 
@@ -102,7 +104,7 @@ def test_a_folder_that_is_not_a_report_is_never_replaced(tiny, tmp_path, monkeyp
     (home / "notes.txt").write_text("mine")
     before = snapshot(home)
     no_detection(monkeypatch)
-    monkeypatch.setattr(pipeline, "render_dataset", lambda *_a, **_k: pytest.fail("rendered"))
+    monkeypatch.setattr(evaluation, "render_dataset", lambda *_a, **_k: pytest.fail("rendered"))
     est = tmp_path / "est.csv"
     est.write_text("frame_id,x_m,y_m,z_m,qw,qx,qy,qz,time_ms\n0,,,,,,,,\n1,,,,,,,,\n")
     args = {"evaluate": ["evaluate", str(tiny)], "score": ["score", str(tiny), str(est)],

@@ -18,8 +18,10 @@ import numpy as np
 import pytest
 
 from benchmark import detect as D
-from benchmark.geometry import LedMap, led_map
-from benchmark.pipeline import detect_params, scene_camera
+from benchmark.core.frames import LedMap
+from benchmark.world.geometry import led_map
+from benchmark.detect.params import detect_params
+from benchmark.run.plan import scene_camera
 from benchmark.scene import load_scene
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -237,7 +239,7 @@ def test_unmodulated_panels_a_side_apart_stay_two_blobs():
 # ------------------------------------------------------------------- the preset, rendered
 def footprint(scene, cam, pose, i, n=60):
     """LED i's outline in the image (4n points through the lens)."""
-    from benchmark.camera import world_to_camera
+    from benchmark.core.camera import world_to_camera
     from benchmark.render import builder
     e = builder.emitters(scene)[i]
     hu, hv = scene.leds.shape.half_m
@@ -263,11 +265,13 @@ def test_rendered_office_panels_ids(tmp_path):
     outline and nearest its projected centre; no blob in two outlines.  (Measured over all 20
     poses: 55 of 55 whole panels, 125 ids, none wrong.)"""
     pytest.importorskip("mitsuba")
-    from benchmark import geometry as G
-    from benchmark import pipeline as P
+    from benchmark.world import geometry as G
+    from benchmark.run import rendering as P
+    from benchmark.run import evaluation
+    from benchmark.run import observe
     P.render_dataset(SCENE, tmp_path / "op", progress=False, max_poses=3)
-    ds = P.open_dataset(tmp_path / "op")
-    det = P.detect_frames(ds, mode="decoded", progress=False)
+    ds = evaluation.open_dataset(tmp_path / "op")
+    det = observe.detect_frames(ds, mode="decoded", progress=False)
     _, lp = ds.truth()
     poses = {p.pose_id: p for p in G.poses(SCENE)}
     whole = 0

@@ -11,8 +11,8 @@ import pandas as pd
 import pytest
 
 from benchmark import detect as D
-from benchmark.camera import Camera
-from benchmark.geometry import LedMap
+from benchmark.core.camera import Camera
+from benchmark.core.frames import LedMap
 
 from phone_photos import LUXAPOSE_HZ, phone_photo
 
@@ -164,7 +164,7 @@ def test_occbench_detect_on_photo_files(tmp_path, capsys):
     photo downsized by half (each of its lines then spans two sensor lines)."""
     import cv2
 
-    from benchmark.cli import main
+    from benchmark.run.cli import main
 
     write_leds(tmp_path / "leds.csv")
     ph = phone_photo(3001, width=1600, height=1200, overexpose=3.0, transpose=True)

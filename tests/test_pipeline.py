@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmark.cli import main
-from benchmark.dataset import open_dataset
-from benchmark.geometry import matrix_from_quat
+from benchmark.run.cli import main
+from benchmark.data.reader import open_dataset
+from benchmark.core.frames import matrix_from_quat
 
 REQUIRED = ["solver", "led_count", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m", "p90_m",
             "fail_rate", "n_frames"]
@@ -34,7 +34,7 @@ def test_run_writes_report_with_required_columns(ci_small_run):
 def test_evaluate_gives_the_same_figures_again_and_its_stage_times(ci_small_run, tmp_path):
     """Solvers and plots run in worker processes: a second evaluation (two solvers) reproduces the
     first one's per-frame results, and ``timings`` gets every stage."""
-    from benchmark.pipeline import evaluate_dataset
+    from benchmark.run.evaluation import evaluate_dataset
 
     report, dataset = ci_small_run
     timings = {}

@@ -1,4 +1,4 @@
-"""The real world's errors in a dataset (benchmark.realism), each with a known answer.
+"""The real world's errors in a dataset (benchmark.data.realism), each with a known answer.
 
 Two tiny datasets of one scene are rendered once per session: clean, and with every solver-side
 source (calibration, survey, placement, IMU bias).  The solver-side sources change what a solver
@@ -10,11 +10,15 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from benchmark import pipeline, realism, scoring
-from benchmark.dataset import leds_to_table, open_dataset
-from benchmark.errors import SceneError
-from benchmark.geometry import led_map, poses
-from benchmark.records import Observation
+from benchmark.run import plan as pipeline
+from benchmark.run import rendering
+from benchmark.run import observe
+from benchmark.data import realism
+from benchmark.score import metrics as scoring
+from benchmark.data.reader import leds_to_table, open_dataset
+from benchmark.core.exceptions import SceneError
+from benchmark.world.geometry import led_map, poses
+from benchmark.core.records import Observation
 from benchmark.scene import scene_from_dict
 from tests.scene_edits import base
 
@@ -40,8 +44,8 @@ def tiny(errors=None, imu=None, **poses_):
 @pytest.fixture(scope="session")
 def pair(tmp_path_factory):
     root = tmp_path_factory.mktemp("realism")
-    clean = pipeline.render_dataset(tiny(), root / "clean", progress=False)
-    told = pipeline.render_dataset(tiny(SOLVER_SIDE, {"gravity_bias_sigma_deg": 1.0}), root / "told",
+    clean = rendering.render_dataset(tiny(), root / "clean", progress=False)
+    told = rendering.render_dataset(tiny(SOLVER_SIDE, {"gravity_bias_sigma_deg": 1.0}), root / "told",
                                    progress=False)
     return open_dataset(clean), open_dataset(told)
 
@@ -50,12 +54,12 @@ def _solve(ds, camera, leds, shift=np.zeros(3)):
     """pnp_sqpnp's positions on the dataset's oracle detections, told ``camera`` and ``leds``."""
     from dataclasses import replace
 
-    from solvers import make_solver
+    from benchmark.solve.registry import make_solver
 
     solver = make_solver("pnp_sqpnp")
     moved = replace(leds, positions=leds.positions + shift)
     out = []
-    for ob in pipeline.observations(ds, "oracle"):
+    for ob in observe.observations(ds, "oracle"):
         out.append(solver.solve(Observation(ob.frame_id, ob.detections, camera, moved, None, None,
                                             ob.photometric)).position_m)
     return np.array(out)
@@ -170,8 +174,9 @@ def test_placement_widens_the_error_in_quadrature():
 
 
 def test_gravity_bias_is_in_the_imu_readings():
-    from benchmark.errors_model import imu_bias
-    from benchmark.geometry import imu_from_rotation, simulate_imu
+    from benchmark.world.errors import imu_bias
+    from benchmark.core.frames import imu_from_rotation
+    from benchmark.world.geometry import simulate_imu
 
     sc = tiny(imu={"tilt_sigma_deg": 0.0, "yaw_sigma_deg": 0.0, "gravity_bias_sigma_deg": 1.0,
                    "yaw_bias_sigma_deg": 2.0})
@@ -210,7 +215,7 @@ def test_tilted_fixtures_and_motion_reach_the_truth_files():
 def test_a_derived_dataset_is_the_rendered_one_byte_for_byte(pair, tmp_path):
     """occbench budget's solver-side sources: the clean render's images (hard links) and the told
     files written anew give the very files a render of the scene with those errors gives."""
-    from benchmark.budget import derive_dataset, with_sources
+    from benchmark.run.budget import derive_dataset, with_sources
 
     clean, told = pair
     assert with_sources(told.scene, ["calibration", "led_survey", "placement", "imu"]).to_dict() \
@@ -222,8 +227,8 @@ def test_a_derived_dataset_is_the_rendered_one_byte_for_byte(pair, tmp_path):
 
 
 def test_budget_refuses_a_scene_without_errors():
-    from benchmark.budget import plan_budget
-    from benchmark.errors import UsageError
+    from benchmark.run.budget import plan_budget
+    from benchmark.core.exceptions import UsageError
 
     with pytest.raises(UsageError, match="names no error source"):
         plan_budget(tiny())
@@ -236,7 +241,7 @@ def test_budget_refuses_a_scene_without_errors():
 def test_a_moving_phone_renders_and_reads_back_with_its_motion(tmp_path):
     sc = tiny({"motion": {"speed_m_s": 1.0, "angular_rate_deg_s": 30.0}}, z_m=0.5,
               x_m={"start": 1.0, "stop": 1.0, "num": 1})
-    ds = open_dataset(pipeline.render_dataset(sc, tmp_path / "moving", progress=False))
+    ds = open_dataset(rendering.render_dataset(sc, tmp_path / "moving", progress=False))
     gt, _ = ds.truth()
     p = poses(sc)[0]
     np.testing.assert_allclose(gt[["vx_m_s", "vy_m_s", "vz_m_s"]].to_numpy()[0], p.velocity, atol=1e-8)
@@ -246,7 +251,7 @@ def test_a_moving_phone_renders_and_reads_back_with_its_motion(tmp_path):
 
 
 def test_budget_markdown_reads_the_best_and_the_study_solver_from_the_table():
-    from benchmark.budget import budget_markdown
+    from benchmark.run.budget import budget_markdown
     rows = [(src, s, n, v) for src, k in (("none", 1.0), ("all", 10.0))
             for s, base in (("pnp_gravity", 0.002), ("va_ica_paper", 0.003), ("pnp_sqpnp", 0.004))
             for n, v in ((3, base * 10 * k), (9, base * k))]

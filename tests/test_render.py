@@ -11,9 +11,11 @@ import sys
 import numpy as np
 import pytest
 
-from benchmark.camera import Camera
-from benchmark.geometry import Pose, led_map, poses, visible
-from benchmark.scene import load_scene, led_radiance, scene_from_dict
+from benchmark.core.camera import Camera
+from benchmark.core.frames import Pose, visible
+from benchmark.world.geometry import led_map, poses
+from benchmark.scene import load_scene, scene_from_dict
+from benchmark.core.photometry import led_radiance
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 pytest.importorskip("mitsuba")
@@ -128,7 +130,7 @@ def test_channel_groups_pack_three_emitters_per_render(ci):
 
 
 def test_fixture_overlapping_an_led_is_refused(ci):
-    from benchmark.scene import SceneError
+    from benchmark.core.exceptions import SceneError
     d = ci.to_dict()
     d["room"]["ambient"] = {"type": "fixture", "center_m": [0.45, 1.55], "radius_m": 0.08}
     with pytest.raises(SceneError, match="overlaps LED 6"):
@@ -472,7 +474,7 @@ def test_window_does_not_change_the_led_layers(ci):
 
 
 def test_window_must_lie_inside_its_wall(ci):
-    from benchmark.scene import SceneError
+    from benchmark.core.exceptions import SceneError
     d = ci.to_dict()
     for amb, msg in [({"type": "window", "wall": "y1", "center_m": [1.8, 1.2], "size_m": [1.0, 0.8]},
                       "room.ambient.center_m"),

@@ -26,9 +26,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmark import scoring as ev
+from benchmark.score import metrics as ev
 from benchmark import report as rp
-from benchmark.dataset import atomic_write
+from benchmark.data.store import atomic_write
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -118,7 +118,7 @@ def test_scene_report_deterministic(results, tmp_path):
 
 
 def test_plots_drawn_in_worker_processes_are_the_bytes_drawn_here(results, tmp_path, monkeypatch):
-    from benchmark import proc
+    from benchmark.core import proc
 
     monkeypatch.setattr(proc, "cores", lambda: 1)     # no workers: every plot in this process
     rp.write_scene_report(results["scored"], results["metrics"], "paper-sim", tmp_path / "a",

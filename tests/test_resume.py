@@ -11,14 +11,16 @@ import time
 import numpy as np
 import pytest
 
-from benchmark.dataset import JOURNAL, LOCK, TMP_RE, DatasetError, DatasetWriter, open_dataset
+from benchmark.data.writer import JOURNAL, LOCK, TMP_RE, DatasetWriter
+from benchmark.core.exceptions import DatasetError
+from benchmark.data.reader import open_dataset
 from benchmark.scene import load_scene
 
 ARGS = ["--scale", "0.25", "--spp", "4"]      # 4 poses, 8 frames: about 3 s, mostly start-up
 
 
 def render_cmd(out):
-    return [sys.executable, "-m", "benchmark.cli", "--quiet", "render", "scenes/ci-small.yaml",
+    return [sys.executable, "-m", "benchmark.run.cli", "--quiet", "render", "scenes/ci-small.yaml",
             "--out", str(out), *ARGS]
 
 
@@ -98,7 +100,7 @@ def test_stale_temporaries_and_a_torn_journal_are_ignored_and_cleaned(clean, tmp
     with pytest.raises(DatasetError, match=r"incomplete.*occbench render .* --resume"):
         open_dataset(root)
     # (a subprocess, like the clean run: the same code renders both)
-    r = subprocess.run([sys.executable, "-m", "benchmark.cli", "--quiet", "render", str(root), "--out", str(root)],
+    r = subprocess.run([sys.executable, "-m", "benchmark.run.cli", "--quiet", "render", str(root), "--out", str(root)],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert victim.read_bytes() == data
@@ -119,7 +121,7 @@ def test_a_folder_with_only_a_killed_runs_temporaries_resumes(tmp_path):
 
 def test_two_writers_on_one_dataset_are_refused(tmp_path):
     root = tmp_path / "ds"
-    code = ("import sys, time; from benchmark.dataset import DatasetWriter; "
+    code = ("import sys, time; from benchmark.data.writer import DatasetWriter; "
             "from benchmark.scene import load_scene; "
             f"w = DatasetWriter({str(root)!r}, load_scene('scenes/ci-small.yaml')); w.commit(); "
             "print('locked', flush=True); time.sleep(30)")

@@ -13,9 +13,12 @@ import sys
 import numpy as np
 import pytest
 
-from benchmark.camera import Camera
-from benchmark.geometry import Pose, led_map
-from benchmark.scene import SceneError, led_radiance, scene_from_dict
+from benchmark.core.camera import Camera
+from benchmark.core.frames import Pose
+from benchmark.world.geometry import led_map
+from benchmark.core.exceptions import SceneError
+from benchmark.core.photometry import led_radiance
+from benchmark.scene import scene_from_dict
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 pytest.importorskip("mitsuba")
@@ -139,7 +142,7 @@ def test_mirror_images_lie_where_the_mirror_geometry_puts_them(mirror):
 def test_a_whiteboards_mirror_images_lie_where_the_ground_truth_puts_them():
     """A mirror-like whiteboard on wall x0 (the renderer's slab, its face 2 cm into the room):
     each LED's image in its own layer has its centroid where truth/mirror_images.csv puts it."""
-    from benchmark.mirrors import images_in_view
+    from benchmark.world.mirrors import images_in_view
     scene, cam, pose = mirror_scene(0.04, "board")
     layers = R.render_pose(scene, cam, pose, spp=32)
     r, L = scene.leds.shape.radius_m, led_radiance(scene.leds.luminous_flux_lm, scene.leds.shape.radius_m)
@@ -162,7 +165,7 @@ def test_mirror_images_blink_at_their_leds_frequencies():
     across each image): each image is a blob at its mirror-geometry position, and is given its
     own LED's id, at that LED's frequency (measured: all nine)."""
     from benchmark import detect as D
-    from benchmark.seeds import rng
+    from benchmark.core.seeds import rng
     from benchmark.sensor import Sensor, compose
     scene, cam, pose = mirror_scene(0.08, exposure_s=1e-4)
     layers = R.render_pose(scene, cam, pose, spp=16)
@@ -246,7 +249,7 @@ def test_a_flickering_lamp_is_weighted_per_row_by_its_waveform(hz, depth):
     """The lamp's layer in a frame, row by row, is its rendered layer times the mean of
     1 + depth cos(2 pi f t + phase) over the row's exposure window [t0 + r row_time, ... +
     exposure]: integrated here numerically (a fine midpoint sum), the renderer analytically."""
-    from benchmark.occ import lamp_waveform
+    from benchmark.world.occ import lamp_waveform
     from benchmark.sensor import compose
     scene = flicker_scene(depth, hz)
     H, W = 48, 64
@@ -274,8 +277,8 @@ def test_a_flickering_lamp_gets_no_led_id():
     and its own striped face are given no LED id, and the LEDs are decoded as well as with the
     lamp steady (the same layers, the same frame times and noise)."""
     from benchmark import detect as D
-    from benchmark.geometry import poses
-    from benchmark.seeds import rng
+    from benchmark.world.geometry import poses
+    from benchmark.core.seeds import rng
     from benchmark.sensor import Sensor, compose
     sys.path.insert(0, os.path.dirname(__file__))
     from synthetic import projected_centres

@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 import yaml
 
-from benchmark.cli import main
+from benchmark.run.cli import main
 from scene_edits import base, edit
-from benchmark.scene import SceneError, load_scene, rng, scene_from_dict
+from benchmark.core.exceptions import SceneError
+from benchmark.scene import load_scene, scene_from_dict
+from benchmark.core.seeds import rng
 
 PRESETS = ["paper-sim", "paper-exp", "ci-small"]
 
@@ -72,7 +74,7 @@ def test_malformed_yaml_and_object_tags(tmp_path, capsys):
 def test_no_traceback_from_the_console_script(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text(yaml.safe_dump(edit("room.size_m", [0, 2, 2])))
-    r = subprocess.run([sys.executable, "-m", "benchmark.cli", "render", str(p), "--out", str(tmp_path / "o")],
+    r = subprocess.run([sys.executable, "-m", "benchmark.run.cli", "render", str(p), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and r.stderr.count("\n") == 1
@@ -165,7 +167,7 @@ def test_tangential_terms_that_fold_the_lens_are_refused_at_a_real_fold():
     with pytest.raises(SceneError, match=r"camera\.distortion\.p2: .* folds at the undistorted point") as e:
         scene_from_dict(with_lens(**dist))
     # the reported point: the map's Jacobian there, by central differences, is not positive
-    from benchmark.camera import Camera
+    from benchmark.core.camera import Camera
     x, y = (float(s) for s in str(e.value).split("point (")[1].split(")")[0].split(", "))
     cam = Camera(K=np.eye(3), dist=np.array([dist[k] for k in ("k1", "k2", "p1", "p2", "k3")]),
                  width=640, height=480)

@@ -22,9 +22,10 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, event, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from benchmark.cli import main  # noqa: E402
-from benchmark.dataset import open_dataset  # noqa: E402
-from benchmark.scene import SceneError, load_scene  # noqa: E402
+from benchmark.run.cli import main  # noqa: E402
+from benchmark.data.reader import open_dataset  # noqa: E402
+from benchmark.core.exceptions import SceneError  # noqa: E402
+from benchmark.scene import load_scene
 
 
 def _base() -> dict:
@@ -167,7 +168,7 @@ def _estimates_as_good_as_their_inputs(ds, det, pf) -> int:
       lost between the writer and the solver lands far outside.
     Returns how many frames were checked.
     """
-    from benchmark.geometry import matrix_from_quat
+    from benchmark.core.frames import matrix_from_quat
 
     gt, lp = ds.truth()
     pos = dict(zip(ds.leds.ids.tolist(), ds.leds.positions))

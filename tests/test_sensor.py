@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from benchmark import sensor as S
-from benchmark import sensor_kernel as K
-from benchmark.scene import (CameraSpec, SensorSpec, camera_preset, rng,
-                             scene_from_dict, _read_yaml, SCENES_DIR, PHOTON_ENERGY_J)
-from benchmark.camera import Camera
-from benchmark.geometry import poses
+from benchmark.sensor import kernel as K
+from benchmark.scene import CameraSpec, SensorSpec, camera_preset, scene_from_dict, _read_yaml, SCENES_DIR
+from benchmark.core.seeds import rng
+from benchmark.core.photometry import PHOTON_ENERGY_J
+from benchmark.core.camera import Camera
+from benchmark.world.geometry import poses
 
 from synthetic import scene_layers
 
@@ -287,7 +288,7 @@ def test_line_weight_is_exposure_mean():
     H, W = cam.height, cam.width
     lay = {"ambient": np.zeros((H, W), np.float32), "leds": {0: np.ones((H, W), np.float32)}}
     img, w, t0 = S.compose(lay, [0], sc, rng=rng(6), return_weights=True)
-    from benchmark.occ import led_waveforms
+    from benchmark.world.occ import led_waveforms
     wave = led_waveforms(sc.leds.modulation, [0], sc.seed)[0]
     for r in (0, 17, 233, H - 1):
         ts = t0 + r * cam.row_time_s + np.linspace(0, 3.3e-5, 200001)

@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from benchmark import evaluate, observations, open_dataset
-from benchmark.cli import main
-from benchmark.dataset import DatasetError
-from benchmark.shards import pack, shard_of
+from benchmark.run.cli import main
+from benchmark.core.exceptions import DatasetError
+from benchmark.data.shards import pack, shard_of
 
 TINY = ["--scale", "0.25", "--spp", "4"]     # ci-small: 4 poses, 8 frames
 

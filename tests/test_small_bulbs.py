@@ -9,10 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from benchmark.bulbs import glow_profile
+from benchmark.detect.bulbs import glow_profile
 from benchmark.detect.segment import _merge_pieces
-from benchmark.occ import assign_frequency, decode_frequency_fit, fit_frequency
-from benchmark.optics import Optics, Psf, apply_to_layers, convolve, psf_kernel
+from benchmark.world.occ import assign_frequency, decode_frequency_fit, fit_frequency
+from benchmark.scene.optics import Optics, Psf
+from benchmark.render.optics import apply_to_layers, convolve, psf_kernel
 
 from small_bulb_photos import LUMIA_ROW_S, LUX_HZ, line_weights, small_bulb
 
@@ -249,7 +250,7 @@ def test_scenes_without_optics_dump_as_before():
 
 
 def test_lumia_camera_and_luxapose_rig():
-    from benchmark.pipeline import scene_camera
+    from benchmark.run.plan import scene_camera
     from benchmark.scene import camera_preset, load_scene
     cam = camera_preset("lumia-1020-rear")
     assert cam["focal_length_mm"] / cam["pixel_size_mm"][0] == pytest.approx(5620, abs=0.5)
@@ -271,8 +272,9 @@ def test_rendered_rig_is_in_the_regime_and_decodes():
     50-300 px inside a glow above 5 % of the peak 60 px across or more; `detect` gives every bulb
     its id (from its core and glow: the disk alone spans under a period), frequency within 0.5 %."""
     from benchmark import detect as D
-    from benchmark.geometry import LedMap
-    from benchmark.pipeline import plan, render_pose_frames, scene_camera
+    from benchmark.core.frames import LedMap
+    from benchmark.run.plan import plan, scene_camera
+    from benchmark.run.rendering import render_pose_frames
     from benchmark.scene import load_scene
     from benchmark.sensor import decode
     s = load_scene("scenes/luxapose-rig.yaml")

@@ -7,13 +7,16 @@ import textwrap
 import numpy as np
 import pytest
 
-from benchmark.camera import Camera, world_to_camera
-from benchmark.geometry import (LedMap, imu_from_rotation, phone_rotation, rot_x, rotation_from_imu,
-                                simulate_imu, Pose)
-from benchmark.records import Detections, ImuPrior, Observation
-from benchmark.scene import led_radiance, load_scene
+from benchmark.core.camera import Camera, world_to_camera
+from benchmark.core.frames import LedMap, imu_from_rotation, phone_rotation, rot_x, rotation_from_imu, Pose
+from benchmark.world.geometry import simulate_imu
+from benchmark.core.records import Detections, Observation
+from benchmark.core.frames import ImuPrior
+from benchmark.core.photometry import led_radiance
+from benchmark.scene import load_scene
 from solvers import _common as cm
-from solvers import BUILTINS, INPUTS, SolverError, available_solvers, load_solver, make_solver
+from benchmark.solve.registry import BUILTINS, INPUTS, available_solvers, load_solver, make_solver
+from benchmark.core.exceptions import SolverError
 from solvers.ica import IcaParams, ica_minimize
 
 ALL = list(BUILTINS)
@@ -265,9 +268,9 @@ PANEL_TABLE = {"type": "table", "angles_deg": [0, 30, 60, 90], "relative_intensi
 
 def _table_observation(cam, C, R, ids, leds):
     """Noise-free fluxes of 0.6 m square panels with PANEL_TABLE's diffuser, from what the renderer
-    emits: radiance L₀ t(φ) / (t(0) cos φ) (benchmark.photometry.shape_radiance) over the panel's
+    emits: radiance L₀ t(φ) / (t(0) cos φ) (benchmark.core.photometry.shape_radiance) over the panel's
     projected area A cos φ; the camera's side of the rss contract as in :func:`observe`."""
-    from benchmark.photometry import shape_radiance
+    from benchmark.core.photometry import shape_radiance
     from benchmark.scene.schema import Diffuser, RectangleShape as Rectangle
     shape, diff = Rectangle(type="rectangle", size_m=[0.6, 0.6]), Diffuser(**PANEL_TABLE)
     X = leds.lookup(ids)
@@ -304,7 +307,7 @@ def test_rss_ranges_from_the_fixtures_diffuser_profile():
 def test_radiant_intensity_is_what_the_renderer_emits():
     """photometry.radiant_intensity (the rss model) against the renderer's radiance times the
     fixture's projected area: a Lambertian disk, a Lambertian panel and a panel with a table."""
-    from benchmark.photometry import radiant_intensity, shape_radiance
+    from benchmark.core.photometry import radiant_intensity, shape_radiance
     from benchmark.scene.schema import Diffuser, DiskShape as Disk, RectangleShape as Rectangle
     cos_phi = np.cos(np.radians([0.0, 20.0, 45.0, 70.0]))
     disk = Disk(type="disk", radius_m=0.05)
@@ -319,7 +322,7 @@ def test_radiant_intensity_is_what_the_renderer_emits():
                                shape_radiance(800.0, panel, diff) * panel.area_m2 * t
                                / PANEL_TABLE["relative_intensity"][0], rtol=1e-12)
     # and independently: the intensity over the hemisphere, 2π ∫ I(θ) sin θ dθ, is the flux Φ / K
-    from benchmark.photometry import LUMINOUS_EFFICACY_LM_PER_W as K
+    from benchmark.core.photometry import LUMINOUS_EFFICACY_LM_PER_W as K
     th = np.linspace(0.0, np.pi / 2, 200001)
     for p in (None, prof):
         I = radiant_intensity(800.0, np.cos(th), p) * np.sin(th)
@@ -518,7 +521,7 @@ def test_available_solvers_lists_the_builtins_with_descriptions_and_inputs():
 def test_entry_points_and_files_load(tmp_path, monkeypatch):
     from importlib import metadata
 
-    import solvers as registry
+    from benchmark.solve import registry
 
     ep = metadata.EntryPoint(name="my_pnp", value="solvers.pnp:PnpSqpnp", group=registry.ENTRY_POINT_GROUP)
     monkeypatch.setattr(registry.metadata, "entry_points", lambda group=None: [ep] if group else {})
@@ -528,7 +531,7 @@ def test_entry_points_and_files_load(tmp_path, monkeypatch):
     f = tmp_path / "mine.py"
     f.write_text(textwrap.dedent('''
         import numpy as np
-        from benchmark.records import Estimate
+        from benchmark.core.records import Estimate
         class Centre:
             name = "centre"
             description = "the LEDs' centroid, on the floor"

@@ -5,9 +5,9 @@ import uuid
 
 import pytest
 
-from benchmark.dataset import DatasetWriter
+from benchmark.data.writer import DatasetWriter
 from benchmark.scene import load_scene
-from benchmark.store import Store, put_files, run_and_put
+from benchmark.data.store import Store, put_files, run_and_put
 
 FILES = {"images/frame_000000.png": b"\x89PNG one", "images/frame_000001.png": b"\x89PNG two" * 1000}
 
@@ -73,24 +73,24 @@ def test_a_recorded_entry_is_journalled_and_checked_like_a_written_one(tmp_path)
 
 def test_a_big_manifest_is_rewritten_less_often_than_every_interval(tmp_path, monkeypatch):
     """The journal has every file: the manifest's rewrite takes at most MANIFEST_SHARE of the time."""
-    from benchmark import dataset
+    from benchmark.data import writer
 
     clock = [1000.0]
-    monkeypatch.setattr(dataset.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(writer.time, "monotonic", lambda: clock[0])
     w = DatasetWriter(tmp_path / "ds", load_scene("scenes/ci-small.yaml"))
     writes = []
-    real = dataset.atomic_write
+    real = writer.atomic_write
 
     def slow_write(path, data):            # a manifest that takes 2 s to write
         writes.append(clock[0])
         clock[0] += 2.0
         real(path, data)
 
-    monkeypatch.setattr(dataset, "atomic_write", slow_write)
+    monkeypatch.setattr(writer, "atomic_write", slow_write)
     for _ in range(100):                   # a commit every second for 100 s
         w.commit("partial")
         clock[0] += 1.0
     gaps = [b - a for a, b in zip(writes, writes[1:])]
-    assert gaps and min(gaps) >= 2.0 / dataset.MANIFEST_SHARE     # 40 s, not 10 s
+    assert gaps and min(gaps) >= 2.0 / writer.MANIFEST_SHARE     # 40 s, not 10 s
     w.commit("complete")                   # the end is written at once
     assert len(writes) == len(gaps) + 2

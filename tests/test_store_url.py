@@ -12,12 +12,15 @@ import uuid
 
 import pytest
 
-from benchmark import pipeline
-from benchmark.cli import main
-from benchmark.dataset import DatasetError, DatasetWriter, LOCK, JOURNAL, open_dataset
-from benchmark.errors import UsageError
+from benchmark.run import rendering
+from benchmark.run import evaluation
+from benchmark.run.cli import main
+from benchmark.core.exceptions import DatasetError
+from benchmark.data.reader import open_dataset
+from benchmark.data.writer import DatasetWriter, LOCK, JOURNAL
+from benchmark.core.exceptions import UsageError
 from benchmark.scene import load_scene
-from benchmark.store import Store, state_dir, location
+from benchmark.data.store import Store, state_dir, location
 
 TINY = ["--scale", "0.25", "--spp", "4"]     # ci-small: 4 poses, 8 frames
 
@@ -74,13 +77,13 @@ def test_workers_write_through_a_file_url_and_memory_is_refused_to_them(local, t
     assert render(f"file://{out}", "--workers", "2", "--writes", "workers") == 0
     assert contents(out) == local["plain"]
     with pytest.raises(UsageError, match="memory"):
-        pipeline.worker_writes("workers", "local", 2, None, location(url))
-    assert not pipeline.worker_writes("auto", "local", 2, None, location(url))
+        rendering.worker_writes("workers", "local", 2, None, location(url))
+    assert not rendering.worker_writes("auto", "local", 2, None, location(url))
 
 
 @pytest.mark.slow   # 10 s; the kills of test_resume stay
 def test_a_crash_mid_run_then_a_rerun_gives_the_same_bytes(local, url, monkeypatch):
-    real, calls = pipeline.render_poses, []
+    real, calls = rendering.render_poses, []
 
     def crashing(*args):
         calls.append(args)
@@ -88,7 +91,7 @@ def test_a_crash_mid_run_then_a_rerun_gives_the_same_bytes(local, url, monkeypat
             raise RuntimeError("simulated crash")
         return real(*args)
 
-    monkeypatch.setattr(pipeline, "render_poses", crashing)
+    monkeypatch.setattr(rendering, "render_poses", crashing)
     assert render(url) == 1                        # the CLI's answer to an unexpected error
     root = location(url)
     journal = [json.loads(line)["file"] for line in (state_dir(root) / JOURNAL).read_text().splitlines()]
@@ -126,7 +129,7 @@ def test_evaluate_reads_the_url_and_gives_the_local_table(local, url, tmp_path):
     store = Store(str(ref))
     for rel, data in local["shards"].items():
         store.put(rel, data)
-    tables = [pipeline.evaluate_dataset(ds, tmp_path / f"report{i}", solvers=["pnp_sqpnp"], progress=False)
+    tables = [evaluation.evaluate_dataset(ds, tmp_path / f"report{i}", solvers=["pnp_sqpnp"], progress=False)
               for i, ds in enumerate([url, ref])]
     differ = [c for c in tables[0] if not tables[0][c].equals(tables[1][c])]
     assert len(tables[0]) > 0 and differ in ([], ["median_time_ms"]), differ     # all but the clock

@@ -1,8 +1,8 @@
 """The leaderboard's versioned suite (scenes/suite.yaml): what every table of results/ names."""
 import pytest
 
-from benchmark import leaderboard as lb
-from benchmark.errors import SceneError
+from benchmark.run import leaderboard as lb
+from benchmark.core.exceptions import SceneError
 from benchmark.scene import load_scene
 
 

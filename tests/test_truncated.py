@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from benchmark import detect as D
-from benchmark.camera import Camera
-from benchmark.geometry import LedMap
-from benchmark.records import Observation
+from benchmark.core.camera import Camera
+from benchmark.core.frames import LedMap
+from benchmark.core.records import Observation
 from benchmark.scene import load_scene
 
 from synthetic import disk_layer
@@ -86,7 +86,7 @@ def test_a_cut_led_is_used_when_the_frame_needs_it_and_skip_refuses():
 def test_metrics_report_the_frames_without_a_cut_led_beside_all():
     import pandas as pd
 
-    from benchmark import scoring
+    from benchmark.score import metrics as scoring
     dets = pd.DataFrame({"frame_id": [0, 0, 1, 1, 2, 3], "led_id": [0, 1, 0, -1, 2, 1],
                          "truncated": [False, True, False, True, False, False]})
     cut = scoring.cut_leds(dets, [0, 1, 2, 3, 4])

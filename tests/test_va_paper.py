@@ -9,8 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmark.geometry import phone_rotation
-from solvers import SolverError, _common as cm, make_solver, run_spec, split_spec
+from benchmark.core.frames import phone_rotation
+from benchmark.core.exceptions import SolverError
+from benchmark.solve.registry import make_solver, run_spec, split_spec
+from solvers import _common as cm
 from solvers.ica import IcaParams, ica_minimize
 from solvers.view_angle import measured_view_angles, search_box, va_cost
 from test_solvers import CAMERAS, observe, random_pose
@@ -121,12 +123,12 @@ def test_an_option_and_a_keyword_for_the_same_parameter_are_refused():
 
 
 def test_plugin_files_take_options_and_are_not_imported_by_run_spec(tmp_path):
-    from benchmark.harness import run_solver
+    from benchmark.solve.harness import run_solver
 
     f = tmp_path / "mine.py"
     f.write_text(textwrap.dedent('''
         import numpy as np
-        from benchmark.records import Estimate
+        from benchmark.core.records import Estimate
         class Centre:
             name = "centre"
             def __init__(self, z=0.0, tag="x"):
@@ -146,7 +148,7 @@ def test_plugin_files_take_options_and_are_not_imported_by_run_spec(tmp_path):
 
 
 def test_a_builtin_with_options_still_runs_inline():
-    from benchmark.harness import _is_builtin, run_solver
+    from benchmark.solve.harness import _is_builtin, run_solver
 
     s = make_solver("va_ica:max_decades=20")
     assert _is_builtin(s)
@@ -155,13 +157,14 @@ def test_a_builtin_with_options_still_runs_inline():
 
 
 def test_evaluate_refuses_a_mistyped_option_before_touching_the_dataset(tmp_path, monkeypatch, capsys):
-    from benchmark import cli, pipeline
+    from benchmark.run import cli
+    from benchmark.run import evaluation
 
     def never(*a, **k):
         raise AssertionError("the dataset was opened before the solvers were checked")
 
-    monkeypatch.setattr(pipeline, "open_dataset", never)
-    monkeypatch.setattr(pipeline, "detect_frames", never)
+    monkeypatch.setattr(evaluation, "open_dataset", never)
+    monkeypatch.setattr(evaluation, "detect_frames", never)
     code = cli.main(["--quiet", "evaluate", str(tmp_path / "ds"), "--out", str(tmp_path / "out"),
                      "--solver", "va_ica_paper", "--solver", "va_ica:polsh=false"])
     err = capsys.readouterr().err
@@ -173,7 +176,8 @@ def test_evaluate_refuses_a_mistyped_option_before_touching_the_dataset(tmp_path
 def test_evaluate_with_options_reports_them_and_both_rmses(ci_small_run, tmp_path, monkeypatch):
     """ci-small's errors are 1.2 to 1.7 mm: with a 1.5 mm threshold some frames of each LED count
     land beyond it, and eq. 2 and the success-only RMSE part as the per-frame table says."""
-    from benchmark import cli, scoring as evaluate
+    from benchmark.run import cli
+    from benchmark.score import metrics as evaluate
 
     _, dataset = ci_small_run
     out = tmp_path / "out"

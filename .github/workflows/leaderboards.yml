@@ -24,7 +24,7 @@ jobs:
       - uses: actions/cache@v4
         with:
           path: data
-          key: datasets-${{ hashFiles('scenes/**', 'benchmark/render/**', 'benchmark/sensor.py', 'benchmark/occ.py') }}
+          key: datasets-${{ hashFiles('scenes/**', 'benchmark/render/**', 'benchmark/sensor.py', 'benchmark/world/occ.py') }}
       - name: Tests
         run: make test
       - name: Regenerate results/

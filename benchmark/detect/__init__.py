@@ -20,13 +20,13 @@
 5. **Ids** (:mod:`~benchmark.detect.ids`): ``oracle`` (nearest projected ground-truth centre,
    one blob per LED) or ``decoded`` (the blob's line profile decoded into a frequency or an OOK
    packet; a small clipped bulb's frequency from its core and striped glow together,
-   :mod:`benchmark.bulbs`).  Called without ``mode``, :func:`detect` decodes, unless ``expected``
+   :mod:`benchmark.detect.bulbs`).  Called without ``mode``, :func:`detect` decodes, unless ``expected``
    centres are given.
 
 **What decoding needs.**  Decoded ids need a row time (``camera.row_time_s``, or ``row_time_s``)
 and, for frequency ids, an LED map in which some LED has a frequency and no two LEDs share one.
 Without them no id can come out (or a wrong one: of two LEDs on one frequency, one takes the
-other's blobs), so :func:`detect` raises :class:`~benchmark.errors.DetectError`, naming the key,
+other's blobs), so :func:`detect` raises :class:`~benchmark.core.exceptions.DetectError`, naming the key,
 rather than return every id as −1.  An LED without a frequency among LEDs that have one is only
 a note (:func:`read_inputs` gives it): a map may list lights that are not modulated, and the
 others decode as before.  Oracle ids need none of this, and OOK packets no frequencies.
@@ -56,20 +56,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import Camera
-from ..errors import DetectError
-from ..geometry import LedMap
-from ..records import Detections
-from ..photometry import ToneCurve
-from .background import (background_noise, clip_level, diff_sigma, photo_background, prepare, to_gray,
-                         use_levels)
-from .diskfit import DiskFit, fit_disk
-from .ids import check_decode_inputs, decoded_ids, frequencies, max_stripe_gap, oracle_ids
-from .measure import Measured, common_axis, crop_blobs, measure_blobs, prepare_blob, saturation_level
-from .params import DEFAULT_PARAMS, DetectParams
-from .readers import (DetectInputs, fit_camera, read_camera_json, read_image, read_inputs,
+from benchmark.core.camera import Camera
+from benchmark.core.exceptions import DetectError
+from benchmark.core.frames import LedMap
+from benchmark.core.records import Detections
+from benchmark.core.photometry import ToneCurve
+from benchmark.detect.background import (
+    background_noise,
+    clip_level,
+    diff_sigma,
+    photo_background,
+    to_gray,
+    use_levels)
+from benchmark.detect.frame import prepare
+from benchmark.detect.diskfit import DiskFit, fit_disk
+from benchmark.detect.ids import check_decode_inputs, decoded_ids, frequencies, max_stripe_gap, oracle_ids
+from benchmark.detect.measure import Measured, common_axis, crop_blobs, measure_blobs, prepare_blob, saturation_level
+from benchmark.detect.params import DEFAULT_PARAMS, DetectParams
+from benchmark.detect.readers import (DetectInputs, fit_camera, read_camera_json, read_image, read_inputs,
                       read_leds_csv)
-from .segment import Blob, find_blobs, segment
+from benchmark.detect.segment import Blob, find_blobs, segment
 
 __all__ = ["detect", "detect_reference", "detect_file", "detect_inputs", "detections_frame",
            "DetectParams", "DEFAULT_PARAMS", "DetectInputs", "read_inputs", "read_camera_json",
@@ -96,16 +102,16 @@ def detect(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_level: f
     given, else ``decoded`` (as ``occbench detect`` does).  ``row_time_s``: time between lines
     (default ``camera.row_time_s``).  ``gate_px``: oracle gating radius (default: the blob's radius
     + 2 px, at least 3 px, at most half the distance between expected centres).  ``tone``: the
-    image's tone curve (:class:`benchmark.photometry.ToneCurve`, from a camera.json's
+    image's tone curve (:class:`benchmark.core.photometry.ToneCurve`, from a camera.json's
     ``photometric``) when it is not linear: the fluxes are then summed in linear DN, as the
     photometric contract and RSS solvers need (the centroids do not use it).  ``params``: the
     tuning constants.  ``levels_out``: a dict that receives a raw frame's ``background``,
     ``sigma`` and ``peak`` (DN above black) and the stripe ``axis`` that blobs without their own
     take; ``levels``: such a dict, used instead of what this image shows (a raw frame's crop then
-    gives the centroids that its whole frame gives: :mod:`benchmark.centroid_noise`).
+    gives the centroids that its whole frame gives: :mod:`benchmark.detect.noise_table`).
     ``gradients``: a list that receives, per detection, ``(origin (x0, y0), d(u, v)/dI)``: the
     centroid's first-order derivative by each grey pixel of its crop (the linearised centroid
-    noise of :mod:`benchmark.centroid_noise`).
+    noise of :mod:`benchmark.detect.noise_table`).
     """
     return _run(image_dn, camera, leds, black_level=black_level, saturation_dn=saturation_dn,
                    mode=mode, expected=expected, row_time_s=row_time_s, modulation=modulation,
@@ -143,7 +149,7 @@ def _run(image_dn, camera, leds, *, black_level=0.0, saturation_dn=None, mode=No
     if gradients is not None:
         gradients.extend((m.origin, m.grad) for m in found)
     if params.shape_model != "disk":      # a panel, a linear fixture or a ring: no disk to fit
-        from .shapes import recentre
+        from benchmark.detect.shapes import recentre
         found = recentre(fr, crops, found, params)
     cut = np.array([touches_border(c, fr.W, fr.H) for c in crops], dtype=bool)
     if mode == "oracle":
@@ -163,7 +169,7 @@ def _frame(image_dn, black_level, saturation_dn, fast, params: DetectParams, asp
     if levels is not None and not fr.photo:
         use_levels(fr, levels, params)
     elif params.shape_model != "disk":
-        from .shapes import steady_noise
+        from benchmark.detect.shapes import steady_noise
         steady_noise(fr, params)
     return fr
 
@@ -174,7 +180,7 @@ def frame_levels(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_le
     """What :func:`detect`'s ``levels_out`` receives for this image (a raw frame's background,
     noise and peak; the stripe axis of the blobs that cannot tell their own, when it has blobs),
     without measuring a blob: the levels and the axis come before the fits, and the centroid
-    noise's windows (:mod:`benchmark.centroid_noise`) need only them.  ``_ignored``: the rest of
+    noise's windows (:mod:`benchmark.detect.noise_table`) need only them.  ``_ignored``: the rest of
     :func:`detect`'s keywords, so that one set of them serves both."""
     row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
     aspect = camera.fy / camera.fx
@@ -196,11 +202,11 @@ def line_centres(image_dn: np.ndarray, camera: Camera, leds: LedMap, *, black_le
     """:func:`detect`'s oracle ids and centres where the fixtures are not disks
     (``params.shape_model == 'any'``: the centre is the line centroid,
     :func:`~benchmark.detect.shapes.line_centroid`), without the disk fits, which such a centre
-    does not use (the centroid noise's plain exposures of panels, :mod:`benchmark.centroid_noise`).
+    does not use (the centroid noise's plain exposures of panels, :mod:`benchmark.detect.noise_table`).
     The oracle gate takes each blob's radius from its area.  None where a blob has no line
     centroid (:func:`detect` then falls back on its disk fit: call it).  Other fields are
     zero."""
-    from .shapes import line_centroid
+    from benchmark.detect.shapes import line_centroid
     row_time = camera.row_time_s if row_time_s is None else float(row_time_s)
     aspect = camera.fy / camera.fx
     fr = _frame(image_dn, black_level, saturation_dn, True, params, aspect, levels)
@@ -264,7 +270,7 @@ def detect_file(image_path, camera_json_path, leds_csv_path, mode: str = "decode
     Columns ``led_id, u_px, v_px, area_px, flux, saturated, confidence``, for frequency ids
     ``frequency_hz`` and its 1σ ``frequency_sigma_hz`` (empty where the decoder gives none), and
     ``truncated`` (the blob touches the image border).  Bad files raise
-    :class:`~benchmark.errors.DetectError` with one line naming the file and the problem.  The
+    :class:`~benchmark.core.exceptions.DetectError` with one line naming the file and the problem.  The
     readers' notes are dropped: :func:`read_inputs` gives them.
     """
     inputs = read_inputs(image_path, camera_json_path, leds_csv_path)

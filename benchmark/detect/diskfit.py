@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares, leastsq
 
-from . import _kernels as _k
-from .params import DEFAULT_PARAMS
+from benchmark.detect import _kernels as _k
+from benchmark.detect.params import DEFAULT_PARAMS
 
 _EPS_2POINT = float(np.finfo(float).eps) ** 0.5
 

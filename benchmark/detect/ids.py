@@ -3,10 +3,10 @@
 ``oracle`` (:func:`oracle_ids`): each blob to the nearest expected (projected ground-truth)
 centre within a gate, one blob per LED (Hungarian assignment), the rest −1.  ``decoded``
 (:func:`decoded_ids`): a striped blob's line profile is turned into an id with a confidence by
-:func:`benchmark.occ.decode_frequency` (the LED map's frequencies) or, for OOK packets,
-:func:`benchmark.occ.decode_ook`; an id claimed by two blobs goes to the more confident one.
+:func:`benchmark.world.occ.decode_frequency` (the LED map's frequencies) or, for OOK packets,
+:func:`benchmark.world.occ.decode_ook`; an id claimed by two blobs goes to the more confident one.
 A small bulb (its disk spans under three periods of the highest frequency: a phone photo's
-clipped core) is decoded from its core and glow (:func:`benchmark.bulbs.decode_bulb`), and from
+clipped core) is decoded from its core and glow (:func:`benchmark.detect.bulbs.decode_bulb`), and from
 its disk's profile as above when that gives no id.
 """
 from __future__ import annotations
@@ -14,13 +14,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ..bulbs import decode_bulb, few_periods, glow_crop_box
-from ..errors import DetectError
-from ..geometry import LedMap
-from ..occ import FrequencyDecode, decode_frequency, decode_ook
-from ..scene import ModOok
-from .background import Frame
-from .measure import Measured
+from benchmark.detect.bulbs import decode_bulb, few_periods, glow_crop_box
+from benchmark.core.exceptions import DetectError
+from benchmark.core.frames import LedMap
+from benchmark.world.occ import FrequencyDecode, decode_frequency, decode_ook
+from benchmark.scene import ModOok
+from benchmark.detect.background import Frame
+from benchmark.detect.measure import Measured
 
 
 def frequencies(leds: LedMap | None) -> np.ndarray:

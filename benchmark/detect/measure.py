@@ -25,12 +25,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..photometry import ToneCurve
-from .background import Frame, clip_level
-from .diskfit import (DiskFit, coverage, disk_mask, edge_distance, ellipse_init, filled_hull,
+from benchmark.core.photometry import ToneCurve
+from benchmark.detect.background import Frame, clip_level
+from benchmark.detect.diskfit import (DiskFit, coverage, disk_mask, edge_distance, ellipse_init, filled_hull,
                       fit_disk, fit_gradient, halo_profile, line_weights, per_line)
-from .params import DetectParams
-from .segment import Blob
+from benchmark.detect.params import DetectParams
+from benchmark.detect.segment import Blob
 
 PAD = 3                        # px around a blob's box: its surroundings
 

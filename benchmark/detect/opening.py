@@ -15,7 +15,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from . import _kernels as _k
+from benchmark.detect import _kernels as _k
 
 #: OpenCV's erosion costs about k / 60 times the running minima here per pixel (measured: 1/50
 #: to 1/76 of k at k = 385, CPU time on a busy machine): boxes whose openings would cost more

@@ -6,7 +6,7 @@ another value without editing the code.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -47,3 +47,13 @@ class DetectParams:
 
 
 DEFAULT_PARAMS = DetectParams()
+
+
+def detect_params(scene) -> DetectParams:
+    """The detector's settings for a scene: the disk fit for disks and rings (a ring's outer rim
+    is an ellipse's, and the fit finds its centre, the hole's, to ~0.06 px rms on striped synthetic
+    rings, where the line coverage errs by ~0.8 px along the stripes), no shape model for panels
+    and linear fixtures (:mod:`benchmark.detect.shapes`; ``tests/test_led_shapes.py``)."""
+    if scene.leds.shape.type in ("disk", "ring"):
+        return DEFAULT_PARAMS
+    return replace(DEFAULT_PARAMS, shape_model="any")

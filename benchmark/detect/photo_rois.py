@@ -30,11 +30,11 @@ import math
 
 import numpy as np
 
-from .background import (Frame, PhotoBlocks, diff_sigma, enlarge, map_lower_bounds, opening_matters,
+from benchmark.detect.background import (Frame, PhotoBlocks, diff_sigma, enlarge, map_lower_bounds, opening_matters,
                          photo_blocks, photo_openings)
-from .opening import block_extreme, raise_to_opening
-from .params import DetectParams
-from .segment import group_rois
+from benchmark.detect.opening import block_extreme, raise_to_opening
+from benchmark.detect.params import DetectParams
+from benchmark.detect.segment import group_rois
 
 PAD = 4            # px of exact maps around a region: a crop's margin (measure.PAD) and one more
 TOP = 4            # blocks whose exact values start the peak

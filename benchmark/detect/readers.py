@@ -1,7 +1,7 @@
 """The files ``occbench detect`` reads: an image, a ``camera.json`` and a ``leds.csv``.
 
 Each reader returns what it read and a list of notes (things the user may want to know, none of
-them an error; the CLI prints them), and raises a one-line :class:`~benchmark.errors.DetectError`
+them an error; the CLI prints them), and raises a one-line :class:`~benchmark.core.exceptions.DetectError`
 naming the file and the key, row or problem for input it cannot use:
 
 * ``camera.json``: ``K`` (3 × 3, positive focal lengths), ``resolution_px`` ([width, height]) and
@@ -26,12 +26,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..camera import Camera, scaled_intrinsics
-from ..errors import DetectError
-from ..store import is_url, open_bin
-from ..geometry import LedMap
-from ..records import ImageFile, ShardMember
-from .ids import check_decode_inputs
+from benchmark.core.camera import Camera, scaled_intrinsics
+from benchmark.core.exceptions import DetectError
+from benchmark.data.store import is_url, open_bin
+from benchmark.core.frames import LedMap
+from benchmark.data.images import ImageFile, ShardMember
+from benchmark.detect.ids import check_decode_inputs
 
 MAX_IMAGE_PIXELS = 250_000_000     # above any phone sensor's (200 MP) and any rendered frame's
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
@@ -64,7 +64,7 @@ def read_inputs(image_path, camera_json_path, leds_csv_path) -> DetectInputs:
 # ------------------------------------------------------------------------------------ the image
 def read_image(path) -> np.ndarray:
     """An image file's pixels (:func:`benchmark.sensor.decode`), its declared size checked first."""
-    from ..sensor import decode
+    from benchmark.sensor import decode
 
     if isinstance(path, ImageFile):
         path = path.path

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .background import Frame
-from .params import DEFAULT_PARAMS, DetectParams
+from benchmark.detect.background import Frame
+from benchmark.detect.params import DEFAULT_PARAMS, DetectParams
 
 
 @dataclass

@@ -31,10 +31,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from .background import diff_sigma, use_levels
-from .diskfit import line_weights
-from .measure import Measured, prepare_blob, weighted_spread
-from .params import DetectParams
+from benchmark.detect.background import diff_sigma, use_levels
+from benchmark.detect.diskfit import line_weights
+from benchmark.detect.measure import Measured, prepare_blob, weighted_spread
+from benchmark.detect.params import DetectParams
 
 DARK = 0.25        # a line below this fraction of the brightest line's gain is in a dark stripe
 # a line's chord: its pixels at this fraction of its brightest or more; low enough to keep the

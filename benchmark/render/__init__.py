@@ -33,7 +33,7 @@ How the layers are rendered (each point measured or tested, see tests/test_rende
   :func:`benchmark.sensor.compose` weights without making any layer dense (one upsampling per
   frame instead of one per LED).
 
-- a moving pose (``Pose.velocity`` / ``angular_velocity``, :mod:`benchmark.motion`) renders
+- a moving pose (``Pose.velocity`` / ``angular_velocity``, :mod:`benchmark.world.motion`) renders
   through the sensors' moving twins: every sample's ray leaves from the pose at its own time
   (its line's exposure window, from mid-readout), so each line of a layer is that line's view
   averaged over its exposure: motion blur and rolling-shutter skew, rendered.  The direct-image
@@ -55,12 +55,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..camera import Camera
-from ..geometry import Pose
-from ..motion import Readout
-from ..scene import Scene, seed_int
-from . import windows
-from .variant import any_variant, setup_variant
+from benchmark.core.camera import Camera
+from benchmark.core.frames import Pose
+from benchmark.world.motion import Readout
+from benchmark.scene import Scene
+from benchmark.core.seeds import seed_int
+from benchmark.render import windows
+from benchmark.render.variant import any_variant, setup_variant
 
 __all__ = ["PoseLayers", "LedLayers", "SparseLayer", "render_pose", "render_naive", "setup_variant", "exr_bytes",
            "read_exr", "channel_groups", "clear_cache", "METHODS", "led_spp_of", "stats",
@@ -239,7 +240,7 @@ def channel_groups(scene: Scene) -> list[list[str]]:
     ambient fixture (if any).  In a coloured room (a surface's RGB reflectance), one per render:
     each emitter lights all three channels and its layer is their luminance
     (:func:`.builder.channel`)."""
-    from .builder import emitters, spectrally_flat
+    from benchmark.render.builder import emitters, spectrally_flat
     keys = [e.key for e in emitters(scene)]
     k = 3 if spectrally_flat(scene) else 1
     return [keys[i:i + k] for i in range(0, len(keys), k)]
@@ -247,7 +248,7 @@ def channel_groups(scene: Scene) -> list[list[str]]:
 
 def _channels(scene: Scene, keys: list[str]) -> list[int]:
     """The RGB channel of each emitter of a render (:data:`.builder.WHITE` in a coloured room)."""
-    from .builder import WHITE, spectrally_flat
+    from benchmark.render.builder import WHITE, spectrally_flat
     return list(range(len(keys))) if spectrally_flat(scene) else [WHITE] * len(keys)
 
 
@@ -258,7 +259,7 @@ class _Renderer:
     def __init__(self, scene: Scene, camera: Camera):
         self.variant = setup_variant(scene.render.variant)
         import mitsuba as mi
-        from . import builder, integrators, sensor_plugin
+        from benchmark.render import builder, integrators, sensor_plugin
         integrators.register()
         self.mi, self.builder, self.sp = mi, builder, sensor_plugin
         self.scene, self.camera = scene, camera
@@ -443,7 +444,7 @@ def render_pose(scene: Scene, camera: Camera, pose: Pose, *, spp: int | None = N
 def _ambient_layers(scene: Scene, layers: dict) -> tuple[np.ndarray | None, dict]:
     """Takes ``room.ambient``'s layers out of ``layers``: the steady lights summed into one dense
     layer (None: there is none), the flickering lamps' each its own ({k: layer})."""
-    from .builder import ambient_key
+    from benchmark.render.builder import ambient_key
     ambient, lamps = None, {}
     for k, (_, amb) in enumerate(scene.room.ambients):
         v = layers.pop(ambient_key(k))
@@ -464,7 +465,7 @@ def _render_split(r: _Renderer, keys: list[str], cs: list[int], spp: int, led_sp
     bounce = r.render(spp=spp, seed=seed, sensor=r.sensor("bounce", mv),
                       integrator=r.integrator("bounce"))
     out = [SparseLayer(ch(bounce, c), f, (cam.height, cam.width), []) for c in cs]
-    from .builder import emitters
+    from benchmark.render.builder import emitters
     em = {e.key: e for e in emitters(r.scene)}
     boxes, whole = [], []
     for c, k in enumerate(keys):
@@ -507,7 +508,7 @@ def render_naive(scene: Scene, camera: Camera, pose: Pose, *, leds=None, ambient
     and, if ``ambient``, the ambient lights on (steady, a flickering lamp at its mean).  The reference for tests and the baseline of
     the performance harness (a frame rendered the obvious way).  ``crop`` = (x0, y0, w, h)
     renders only that film crop window (the same pixels, as a (h, w) array)."""
-    from .builder import ambient_key, emitters, film_dict, led_key, sampler_dict
+    from benchmark.render.builder import ambient_key, emitters, film_dict, led_key, sampler_dict
     spp = int(spp or scene.render.spp)
     on = {led_key(int(i)) for i in (range(scene.leds.n) if leds is None else leds)}
     if ambient:

@@ -1,7 +1,7 @@
 """The Mitsuba scene of a :class:`benchmark.scene.Scene`.
 
 The room is a closed box of six inward-facing rectangles (floor, four walls, ceiling) with the
-materials of ``room.materials`` (matt or glossy, grey or RGB: :func:`benchmark.textures.bsdf`).
+materials of ``room.materials`` (matt or glossy, grey or RGB: :func:`benchmark.render.textures.bsdf`).
 Each LED is a downward-facing fixture at ``leds.height_m`` (``leds.shape``: a Mitsuba disk, a
 rectangle for a panel or a linear fixture, a mesh for a ring), turned by ``leds.yaw_deg`` and
 tilted by ``errors.led_tilt``, with the ceiling's (matt) reflectance and an area emitter; an
@@ -27,9 +27,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors_model import led_axes, led_normals
-from ..photometry import shape_radiance
-from ..scene import AmbientFixture, AmbientWindow, Scene, SceneError, led_radiance
+from benchmark.world.errors import led_axes, led_normals
+from benchmark.core.photometry import shape_radiance
+from benchmark.scene.solids import Box, Cylinder, _rot, primitives
+from benchmark.scene import AmbientFixture, AmbientWindow, Scene
+from benchmark.core.exceptions import SceneError
+from benchmark.core.photometry import led_radiance
 
 CEILING_GAP_M = 1e-4
 WINDOW_GAP_M = 1e-4          # a window stands this far in front of its wall (no z-fighting)
@@ -125,7 +128,7 @@ def ambient_key(k: int) -> str:
 
 def _mi(scene: Scene):
     """Mitsuba, with the scene's variant set (once per process)."""
-    from .variant import setup_variant
+    from benchmark.render.variant import setup_variant
     setup_variant(scene.render.variant)
     import mitsuba as mi
     return mi
@@ -158,7 +161,7 @@ def _diffuse(rho) -> dict:
 
 
 def room_shapes(scene: Scene) -> dict:
-    from ..textures import diffuse
+    from benchmark.render.textures import diffuse
     mi = _mi(scene)
     W, D, _ = scene.room.size_m
     Hc = ceiling_height(scene)
@@ -210,7 +213,7 @@ def emitter_shapes(scene: Scene) -> dict:
 def _emitter_dict(e: Emitter) -> dict:
     """A dark area emitter: Lambertian (Mitsuba's ``area``), or with the fixture's diffuser table."""
     if e.profile is not None:
-        from .diffuser import emitter_dict
+        from benchmark.render.diffuser import emitter_dict
         return emitter_dict(*e.profile, e.key)
     return {"type": "area", "radiance": {"type": "rgb", "value": [0.0, 0.0, 0.0]}, "sampling_weight": 1.0}
 
@@ -278,8 +281,8 @@ def integrator_dict(max_depth: int) -> dict:
 def scene_dict(scene: Scene, camera, pose, *, spp: int | None = None,
                crop: tuple[int, int, int, int] | None = None) -> dict:
     """The full Mitsuba scene dict: room, every emitter disk (all dark), the distorted camera."""
-    from .sensor_plugin import sensor_dict
-    from .windows import sampler_exact
+    from benchmark.render.sensor_plugin import sensor_dict
+    from benchmark.render.windows import sampler_exact
     spp = int(spp or scene.render.spp)
     d = {"type": "scene",
          "integrator": integrator_dict(scene.render.max_depth),
@@ -287,7 +290,7 @@ def scene_dict(scene: Scene, camera, pose, *, spp: int | None = None,
                                sampler_dict(spp if sampler_exact(spp) else 1))}
     d.update(room_shapes(scene))
     d.update(emitter_shapes(scene))
-    from ..occluders import mitsuba_shapes
+    from benchmark.render.builder import mitsuba_shapes
     d.update(mitsuba_shapes(scene, _mi(scene)))      # furniture, people (grey, opaque)
     return d
 
@@ -298,7 +301,7 @@ LUMINANCE_RGB = (0.2126, 0.7152, 0.0722)   # Rec. 709 / sRGB primaries' Y weight
 
 def spectrally_flat(scene: Scene) -> bool:
     """Whether every surface is grey (so that one RGB render carries three emitters)."""
-    from ..scene.schema import is_grey
+    from benchmark.scene.schema import is_grey
     m = scene.room.materials
     return all(is_grey(x.reflectance) for x in (m.floor, m.walls, m.ceiling, *scene.room.furniture))
 
@@ -333,3 +336,31 @@ def set_emission(params, scene: Scene, channels: dict[str, int]) -> None:
             rgb[c] = e.radiance
         params[f"{e.key}.emitter.radiance.value"] = rgb
         params[f"{e.key}.emitter.sampling_weight"] = 1.0 if c is not None else 0.0
+
+
+def mitsuba_shapes(scene, mi) -> dict:
+    """Mitsuba shape dicts of the scene's furniture (matt or glossy, grey or RGB:
+    :func:`benchmark.render.textures.bsdf`)."""
+    from benchmark.render.textures import bsdf as surface_bsdf
+    T = mi.ScalarTransform4f
+    out = {}
+    for k, p in enumerate(primitives(scene.room.furniture, scene.room.size_m)):
+        key = f"furniture_{k:03d}"
+        bsdf = surface_bsdf(mi, scene.seed, key, p.reflectance, roughness=p.finish[0],
+                            specular=p.finish[1])
+        if isinstance(p, Box):
+            M = np.eye(4)
+            M[:3, :3] = _rot(p.yaw) * p.half[None, :]
+            M[:3, 3] = p.center
+            out[key] = {"type": "cube", "to_world": T(M.tolist()), "bsdf": bsdf}
+        elif isinstance(p, Cylinder):
+            x, y = (float(v) for v in p.center_xy)
+            out[key] = {"type": "cylinder", "p0": [x, y, p.z0], "p1": [x, y, p.z1], "radius": p.radius,
+                        "bsdf": bsdf}
+            M = np.diag([p.radius, p.radius, 1.0, 1.0])
+            M[:3, 3] = [x, y, p.z1]
+            out[key + "_cap"] = {"type": "disk", "to_world": T(M.tolist()), "bsdf": bsdf}
+        else:
+            out[key] = {"type": "sphere", "center": [float(v) for v in p.center], "radius": p.radius,
+                        "bsdf": bsdf}
+    return out

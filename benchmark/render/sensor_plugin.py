@@ -25,7 +25,7 @@ Two extras serve the split render (:mod:`.integrators`), both without recompilin
   (x, y) on (opaque, exposed to :func:`mitsuba.traverse`).  All the LEDs of a render get their
   windows in one ``mi.render`` call.
 
-A moving phone (:mod:`benchmark.motion`): a sensor made with a ``readout`` (the rolling
+A moving phone (:mod:`benchmark.world.motion`): a sensor made with a ``readout`` (the rolling
 shutter's clock) draws each film sample's time and traces its ray from the pose at that time.
 The film sample on line s (its full-frame row, or column for column readout) gets
 ``t = (s - (n - 1)/2) * line_time + (xi - 1/2) * exposure`` from mid-readout, with xi Mitsuba's
@@ -57,10 +57,10 @@ def to_world_matrix(R_wc: np.ndarray, C: np.ndarray) -> np.ndarray:
 def sensor_dict(camera, pose, film: dict, sampler: dict, near_clip: float = 1e-4,
                 far_clip: float = 1e4, pixel_scale: int = 1,
                 windows: tuple[int, int, int] | None = None, readout=None) -> dict:
-    """The Mitsuba dict of a distorted camera at ``pose`` (a :class:`benchmark.geometry.Pose`).
+    """The Mitsuba dict of a distorted camera at ``pose`` (a :class:`benchmark.core.frames.Pose`).
 
     ``windows`` = (n, w, h): the film must then be w x (n h) pixels (see the module doc).
-    ``readout`` (a :class:`benchmark.motion.Readout`): a moving sensor (see the module doc); its
+    ``readout`` (a :class:`benchmark.world.motion.Readout`): a moving sensor (see the module doc); its
     motion is the pose's, written by :func:`set_pose`."""
     import mitsuba as mi
     k1, k2, p1, p2, k3 = (float(v) for v in camera.dist)

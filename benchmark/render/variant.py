@@ -92,7 +92,7 @@ def setup_variant(requested: str = "llvm_ad_rgb") -> str:
                           RuntimeWarning, stacklevel=2)
             want = fallback
             mi.set_variant(want)
-        from . import diffuser, sensor_plugin
+        from benchmark.render import diffuser, sensor_plugin
         sensor_plugin.register()
         diffuser.register()
         _chosen[requested] = want

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from ..camera import world_to_camera
+from benchmark.core.camera import world_to_camera
 
 RIM_POINTS = 256
 WINDOW_SIZES = (8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 2048,
@@ -57,7 +57,7 @@ MOTION_STEP_PX = 0.5      # the moving disk's image moves at most this far betwe
 
 
 def moving_disk_window(camera, pose, center, radius, readout, normal=(0.0, 0.0, -1.0)):
-    """:func:`disk_window` for a moving pose (:mod:`benchmark.motion`): a box that holds every
+    """:func:`disk_window` for a moving pose (:mod:`benchmark.world.motion`): a box that holds every
     pixel the disk's image covers on a line while that line is exposed.
 
     The disk's boxes at times ``t_k`` spaced ``dt`` (its image moving at most
@@ -68,7 +68,7 @@ def moving_disk_window(camera, pose, center, radius, readout, normal=(0.0, 0.0, 
     """
     if not pose.moving:
         return disk_window(camera, pose, center, radius, normal)
-    from ..motion import pose_at
+    from benchmark.world.motion import pose_at
     t_lo, t_hi = readout.span
     rate = _image_rate(camera, pose, center, radius, normal, t_lo, t_hi)
     k = int(min(max(math.ceil(rate * (t_hi - t_lo) / MOTION_STEP_PX) + 1, 2), 4096))
@@ -104,7 +104,7 @@ def moving_disk_window(camera, pose, center, radius, readout, normal=(0.0, 0.0, 
 def _image_rate(camera, pose, center, radius, normal, t_lo, t_hi, n=17) -> float:
     """The fastest a point of the disk's rim (or its centre) moves on the image, px/s, sampled at
     ``n`` times over [t_lo, t_hi] (points behind the camera or outside the lens model skipped)."""
-    from ..motion import pose_at
+    from benchmark.world.motion import pose_at
     nrm = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
     a = np.cross(nrm, [1.0, 0.0, 0.0] if abs(nrm[0]) < 0.9 else [0.0, 1.0, 0.0])
     a /= np.linalg.norm(a)

@@ -7,13 +7,13 @@
 - :func:`write_index_html` → ``results/index.html``, a static page (no network: inline CSS and JS,
   images referenced relatively) with the sortable leaderboard and the plots.
 
-Every file is written atomically (:func:`benchmark.dataset.atomic_write`) and carries no
+Every file is written atomically (:func:`benchmark.data.store.atomic_write`) and carries no
 timestamp, so that regenerating identical results gives identical files.
 
 Ranking (leaderboard and page): within each scene, solvers are ranked by ``rmse_3d_m`` at the
 scene's largest LED count (lower first; a solver with no successful frame has no RMSE and ranks
 last), ties broken by ``fail_rate`` (lower first), then by name.  RMSE is over the non-failed frames
-(see :mod:`benchmark.scoring`), so the fail rate is shown next to it in every table.
+(see :mod:`benchmark.score.metrics`), so the fail rate is shown next to it in every table.
 
 The study's own figures (:data:`REPORTED_LITERATURE`, from ``literature.yaml``) are printed in a
 separate block as *reported in the literature*; they are data for the reader, never a target for
@@ -26,13 +26,14 @@ them), :mod:`.markdown` (``summary.md``, ``LEADERBOARD.md``), :mod:`.html` (``in
 """
 from __future__ import annotations
 
-from .format import fmt_mm, fmt_num, fmt_pct, fmt_sig, md_table, safe_name
-from .html import write_index_html
-from .literature import LITERATURE_NOTE, REPORTED_LITERATURE
-from .markdown import write_leaderboard
-from .plots import plot_pe_cdf, plot_pe_map, plot_rmse_vs_leds
-from .scene_report import write_scene_report
-from .table import RANKING_NOTE, leaderboard_rows
+from benchmark.report.format import fmt_mm, fmt_num, fmt_pct, fmt_sig, md_table
+from benchmark.core.names import safe_name
+from benchmark.report.html import write_index_html
+from benchmark.report.literature import LITERATURE_NOTE, REPORTED_LITERATURE
+from benchmark.report.markdown import write_leaderboard
+from benchmark.report.plots import plot_pe_cdf, plot_pe_map, plot_rmse_vs_leds
+from benchmark.report.scene_report import write_scene_report
+from benchmark.report.table import RANKING_NOTE, leaderboard_rows
 
 __all__ = ["LITERATURE_NOTE", "RANKING_NOTE", "REPORTED_LITERATURE", "fmt_mm", "fmt_num", "fmt_pct",
            "fmt_sig", "leaderboard_rows", "md_table", "plot_pe_cdf", "plot_pe_map", "plot_rmse_vs_leds",

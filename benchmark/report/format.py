@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 import pandas as pd
+
 
 MISSING = "—"
 
@@ -71,11 +71,6 @@ def short_hash(h: str) -> str:
         return h
     algo, _, digest = h.rpartition(":")
     return (f"{algo}:" if algo else "") + digest[:12]
-
-
-def safe_name(name: str) -> str:
-    """A solver name as a file-name part: ``[A-Za-z0-9._-]`` only."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._") or "solver"
 
 
 def md_table(header: Sequence[str], rows: Iterable[Sequence[str]], align: str | None = None) -> str:

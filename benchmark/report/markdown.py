@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..dataset import atomic_write
-from .format import MISSING, fmt_mm, fmt_pct, is_num, md_table
-from .literature import LITERATURE_NOTE, REPORTED_LITERATURE
-from .plots import Plot
-from .table import (COLUMNS, LEADERBOARD_KEYS, RANKING_NOTE, SUBSET_KEYS, SUMMARY_METRICS, Column,
+from benchmark.data.store import atomic_write
+from benchmark.report.format import MISSING, fmt_mm, fmt_pct, is_num, md_table
+from benchmark.report.literature import LITERATURE_NOTE, REPORTED_LITERATURE
+from benchmark.report.plots import Plot
+from benchmark.report.table import (COLUMNS, LEADERBOARD_KEYS, RANKING_NOTE, SUBSET_KEYS, SUMMARY_METRICS, Column,
                     SceneResults, columns, leaderboard_rows, meta_extras, meta_hash, meta_version)
 
 _SUMMARY_NOTE = (

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .. import scoring as evaluate
-from .format import MISSING, fmt_int, fmt_mm, fmt_num, fmt_pct, fmt_sig, short_hash
+from benchmark.score import metrics as evaluate
+from benchmark.report.format import MISSING, fmt_int, fmt_mm, fmt_num, fmt_pct, fmt_sig, short_hash
 
 SceneResults = Sequence[tuple[str, pd.DataFrame, Mapping[str, Any]]]
 """``(scene_name, metrics_df, meta)`` per scene: ``metrics_df`` by ``('solver', 'led_count')``,
@@ -99,7 +99,7 @@ SUMMARY_METRICS = ("n_frames", "fail_rate", "rmse_x_m", "rmse_y_m", "rmse_z_m", 
                    "n_bound_frames", "bias_rmse_3d_m", "n_cut_frames", "rmse_3d_uncut_m", "n_mirror_frames",
                    "rmse_3d_unmirrored_m", "median_time_ms")
 #: a scene's frames that hold a cut LED or a mirror image of one, and the results without them
-#: (:data:`benchmark.scoring.FRAME_SUBSETS`), where its metrics have them: the leaderboard's
+#: (:data:`benchmark.score.metrics.FRAME_SUBSETS`), where its metrics have them: the leaderboard's
 #: second table of the scene, beside the solver's RMSE_3D and failure rate over every frame
 SUBSET_KEYS = ("solver", "rmse_3d_m", "fail_rate", "n_cut_frames", "rmse_3d_uncut_m", "fail_rate_uncut",
                "n_mirror_frames", "rmse_3d_unmirrored_m", "fail_rate_unmirrored")

@@ -1,7 +1,7 @@
 """Scene files (schema ``occbench/scene-v1``): strict validation, camera presets and families.
 
 A scene file is parsed with a safe YAML loader only, validated by pydantic models that forbid
-unknown keys, and frozen.  Errors are raised as :class:`SceneError` with one line naming the file,
+unknown keys, and frozen.  Errors are raised as :class:`~benchmark.core.exceptions.SceneError` with one line naming the file,
 the key and the reason.
 
 * :mod:`.schema`: the models, each checking its own keys;
@@ -10,23 +10,19 @@ the key and the reason.
 * :mod:`.loader`: YAML, camera presets, key-dependent defaults, error messages;
 * :mod:`.family`: scene families (values drawn from the seed).
 
-The seeded random streams live in :mod:`benchmark.seeds` and the photometry in
-:mod:`benchmark.photometry`; both are re-exported here under their old names.
+The seeded random streams live in :mod:`benchmark.core.seeds`, the photometry in
+:mod:`benchmark.core.photometry` and the exceptions in :mod:`benchmark.core.exceptions`.
 """
 from __future__ import annotations
 
-from ..errors import SceneError
-from ..photometry import (LIGHT_SPEED_M_S, LUMINOUS_EFFICACY_LM_PER_W, MEAN_WAVELENGTH_M,
-                          PHOTON_ENERGY_J, PLANCK_J_S, led_radiance)
-from ..seeds import rng, seed_int
-from .family import RANDOM_KEYS, resolve_family
-from .layouts import DART_TRIES
-from .limits import (MAX_FLUX_LM, MAX_LEDS, MAX_PIXELS, MAX_POSES, MIN_CLEARANCE_M,
+from benchmark.scene.family import RANDOM_KEYS, resolve_family
+from benchmark.scene.layouts import DART_TRIES
+from benchmark.scene.limits import (MAX_FLUX_LM, MAX_LEDS, MAX_PIXELS, MAX_POSES, MIN_CLEARANCE_M,
                      MIN_LED_RADIUS_M, ROOM_SIDE_M)
-from .loader import (CAMERAS_DIR, MAX_FILE_BYTES, MAX_VALUES, SCENES_DIR, _read_yaml,
+from benchmark.scene.loader import (CAMERAS_DIR, MAX_FILE_BYTES, MAX_VALUES, SCENES_DIR, _read_yaml,
                      camera_preset, format_validation_error, load_scene, resolve_camera,
                      scene_from_dict)
-from .schema import (SCHEMA, Ambient, AmbientFixture, AmbientNone, AmbientWindow, Board,
+from benchmark.scene.schema import (SCHEMA, Ambient, AmbientFixture, AmbientNone, AmbientWindow, Board,
                      CameraSpec, DiskShape, Distortion, Furniture, GridLayout, GridPoses, HexLayout, Imu, Layout,
                      Leds, ListLayout, Material, Materials, ModFrequency, ModNone, ModOok, Modulation,
                      Orientation, Person, Poses, RandomLayout, RandomPoses, Range, Render, Room,
@@ -34,8 +30,7 @@ from .schema import (SCHEMA, Ambient, AmbientFixture, AmbientNone, AmbientWindow
                      RectangleShape, LinearShape, RingShape, Shape, Diffuser)
 
 __all__ = [
-    "SceneError", "LIGHT_SPEED_M_S", "LUMINOUS_EFFICACY_LM_PER_W", "MEAN_WAVELENGTH_M",
-    "PHOTON_ENERGY_J", "PLANCK_J_S", "led_radiance", "rng", "seed_int", "RANDOM_KEYS",
+    "RANDOM_KEYS",
     "resolve_family", "DART_TRIES", "MAX_FLUX_LM", "MAX_LEDS", "MAX_PIXELS", "MAX_POSES",
     "MIN_CLEARANCE_M", "MIN_LED_RADIUS_M", "ROOM_SIDE_M", "CAMERAS_DIR", "MAX_FILE_BYTES",
     "MAX_VALUES", "SCENES_DIR", "_read_yaml", "camera_preset", "format_validation_error",

@@ -9,38 +9,36 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import numpy as np
 
-from ..camera import Camera
-from ..occluders import footprint
-from .layouts import min_distance
-from .limits import MAX_POSES, MIN_CLEARANCE_M
-
-if TYPE_CHECKING:
-    from .schema import Scene
+from benchmark.core.camera import Camera
+from benchmark.scene.solids import footprint
+from benchmark.scene.layouts import min_distance
+from benchmark.scene.limits import MAX_POSES, MIN_CLEARANCE_M
 
 
-def _led_xy(scene: Scene) -> np.ndarray:
+
+def _led_xy(scene) -> np.ndarray:
     W, D, _ = scene.room.size_m
     return scene.leds.positions_xy((W, D), scene.seed)
 
 
-def check_image_size(scene: Scene) -> None:
+def check_image_size(scene) -> None:
     w, h = (round(v * scene.render.scale) for v in scene.camera.resolution_px)
     if min(w, h) < 8:
         raise ValueError(f"render.scale: {scene.render.scale:g} makes the image {w}x{h} px "
                          "(at least 8x8 needed)")
 
 
-def check_led_height(scene: Scene) -> None:
+def check_led_height(scene) -> None:
     H, L = scene.room.size_m[2], scene.leds
     if L.height_m > H:
         raise ValueError(f"leds.height_m: {L.height_m} m is above the ceiling ({H} m)")
 
 
-def check_leds_placed(scene: Scene) -> None:
+def check_leds_placed(scene) -> None:
     """A random layout may not fit its count at its spacing."""
     L, n = scene.leds, len(_led_xy(scene))
     if n < L.n:
@@ -48,7 +46,7 @@ def check_leds_placed(scene: Scene) -> None:
                          f"{L.layout.min_spacing_m:g} m apart; lower count or min_spacing_m")
 
 
-def check_leds_in_room(scene: Scene) -> None:
+def check_leds_in_room(scene) -> None:
     W, D, _ = scene.room.size_m
     r = scene.leds.shape.radius_m
     for i, (x, y) in enumerate(_led_xy(scene)):
@@ -57,7 +55,7 @@ def check_leds_in_room(scene: Scene) -> None:
                              f"({W} x {D} m)")
 
 
-def check_leds_apart(scene: Scene) -> None:
+def check_leds_apart(scene) -> None:
     L = scene.leds
     if L.n > 1:
         d, i, j = min_distance(_led_xy(scene))
@@ -66,7 +64,7 @@ def check_leds_apart(scene: Scene) -> None:
                              "apart, closer than one diameter)")
 
 
-def check_frequencies(scene: Scene) -> None:
+def check_frequencies(scene) -> None:
     """Ids read from the light need every LED's stripes sampled: a frequency at or above half the
     line rate of the camera as rendered (its ``row_time_s`` over ``render.scale``) aliases onto a
     lower one, often another LED's, and is read as that LED (office-handheld's 6.4 to 8 kHz at
@@ -86,7 +84,7 @@ def check_frequencies(scene: Scene) -> None:
                          "lower start_hz/step_hz or raise render.scale")
 
 
-def _pose_boxes(scene: Scene) -> list[tuple[str, float, float, float]]:
+def _pose_boxes(scene) -> list[tuple[str, float, float, float]]:
     """(key, low, high, top) of the camera centre along x, y and z; top: the room's side (x, y) or
     the LEDs' height (z)."""
     W, D, _ = scene.room.size_m
@@ -104,7 +102,7 @@ def _pose_boxes(scene: Scene) -> list[tuple[str, float, float, float]]:
     return [("x_m", *bx, W), ("y_m", *by, D), ("z_m", *bz, top_z)]
 
 
-def check_poses(scene: Scene) -> None:
+def check_poses(scene) -> None:
     for key, lo, hi, top in _pose_boxes(scene):
         if key == "z_m" and lo >= 0 and hi > top - MIN_CLEARANCE_M:
             raise ValueError(f"poses.z_m: a camera at {hi:g} m is not at least "
@@ -114,7 +112,7 @@ def check_poses(scene: Scene) -> None:
                              f"(0..{top:g} m{' and below the LEDs' if key == 'z_m' else ''})")
 
 
-def check_furniture(scene: Scene) -> None:
+def check_furniture(scene) -> None:
     W, D, _ = scene.room.size_m
     top = scene.leds.height_m
     for i, f in enumerate(scene.room.furniture):
@@ -131,7 +129,7 @@ def check_furniture(scene: Scene) -> None:
                              f"({top:g} m)")
 
 
-def check_fixture(scene: Scene) -> None:
+def check_fixture(scene) -> None:
     W, D, H = scene.room.size_m
     L = scene.leds
     for key, amb in scene.room.ambients:
@@ -149,7 +147,7 @@ def check_fixture(scene: Scene) -> None:
                                  "the ceiling")
 
 
-def _check_lamp_below(scene: Scene, key: str, h: float) -> None:
+def _check_lamp_below(scene, key: str, h: float) -> None:
     """A lamp below the ceiling sits below the LEDs and below every camera centre: then it never
     stands between a camera and an LED, which the ground truth (furniture only) could not know."""
     low = next(lo for k, lo, _, _ in _pose_boxes(scene) if k == "z_m")
@@ -161,7 +159,7 @@ def _check_lamp_below(scene: Scene, key: str, h: float) -> None:
                          f"at {low:g} m): it could hide an LED, which the ground truth does not model")
 
 
-def check_window(scene: Scene) -> None:
+def check_window(scene) -> None:
     W, D, H = scene.room.size_m
     for key, amb in scene.room.ambients:
         if amb.type != "window":
@@ -177,7 +175,7 @@ def check_window(scene: Scene) -> None:
 
 
 # ------------------------------------------------------------------------------------------- lens
-# The lens is judged with the camera model the renderer and the detector use (benchmark.camera).
+# The lens is judged with the camera model the renderer and the detector use (benchmark.core.camera).
 # A real lens's distortion is a few per cent at the image's corners (tens for an ultra-wide): one
 # that puts them more than twice as far out as a pinhole would, or half as far, is a typo (k1 1e6
 # for 1e-6); far beyond that the renderer's inverse (8 Newton steps) fails and the image is black.
@@ -270,7 +268,7 @@ def _check_tangential(lens: _Lens) -> None:
                          "there); a lens must be invertible over the image")
 
 
-def check_distortion(scene: Scene) -> None:
+def check_distortion(scene) -> None:
     """The lens must be invertible over the image: the radial map r_d(r_u) increases until it covers
     the image's corners, within a plausible stretch, and with the tangential terms the whole map is
     one-to-one over the field the image sees."""
@@ -297,11 +295,11 @@ def check_distortion(scene: Scene) -> None:
 
 
 # In this order: the first that fails names the scene's error.
-CHECKS: tuple[Callable[[Scene], None], ...] = (
+CHECKS: tuple[Callable[..., None], ...] = (
     check_image_size, check_distortion, check_led_height, check_leds_placed, check_leds_in_room,
     check_leds_apart, check_frequencies, check_poses, check_furniture, check_fixture, check_window)
 
 
-def check_scene(scene: Scene) -> None:
+def check_scene(scene) -> None:
     for check in CHECKS:
         check(scene)

@@ -6,8 +6,8 @@ import copy
 import math
 from typing import Any
 
-from ..errors import SceneError
-from ..seeds import rng
+from benchmark.core.exceptions import SceneError
+from benchmark.core.seeds import rng
 
 RANDOM_KEYS = ("uniform", "randint", "choice")
 

@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from ..seeds import rng
-from .limits import MAX_LEDS
+from benchmark.core.seeds import rng
+from benchmark.scene.limits import MAX_LEDS
 
 DART_TRIES = 200          # random layout: candidates per LED before giving up
 

@@ -11,10 +11,10 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from ..errors import SceneError
-from .family import is_number, resolve_family
-from .layouts import raw_count
-from .schema import SCHEMA, Scene, Strict
+from benchmark.core.exceptions import SceneError
+from benchmark.scene.family import is_number, resolve_family
+from benchmark.scene.layouts import raw_count
+from benchmark.scene.schema import SCHEMA, Scene, Strict
 
 SCENES_DIR = Path(__file__).resolve().parent.parent.parent / "scenes"
 CAMERAS_DIR = SCENES_DIR / "cameras"

@@ -12,10 +12,10 @@ from typing import Annotated, ClassVar, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_serializer, model_validator
 
-from ..optics import Optics
-from .checks import check_scene
-from .layouts import positions_xy
-from .limits import MAX_FLUX_LM, MAX_LEDS, MAX_PIXELS, MAX_POSES, MIN_LED_RADIUS_M, ROOM_SIDE_M
+from benchmark.scene.optics import Optics
+from benchmark.scene.checks import check_scene
+from benchmark.scene.layouts import positions_xy
+from benchmark.scene.limits import MAX_FLUX_LM, MAX_LEDS, MAX_PIXELS, MAX_POSES, MIN_LED_RADIUS_M, ROOM_SIDE_M
 
 SCHEMA = "occbench/scene-v1"
 
@@ -130,7 +130,7 @@ class AmbientFixture(Extensible):
     50 Hz mains, 120 Hz on 60 Hz) with a ``flicker_depth`` d in [0, 1]: its light is
     ``Φ · (1 + d · cos(2π f t + φ))`` (a sinusoid about its rated flux; d is the IEEE 1789
     percent flicker (max − min) / (max + min); 1: the light goes dark at each trough), the phase
-    φ drawn from the scene seed (:func:`benchmark.occ.lamp_waveforms`)."""
+    φ drawn from the scene seed (:func:`benchmark.world.occ.lamp_waveforms`)."""
 
     _omit: ClassVar[tuple[str, ...]] = ("flicker_hz", "flicker_depth", "height_m", "facing")
 
@@ -218,7 +218,7 @@ class Board(Gloss):
     (width along the wall, height) and ``thickness_m`` deep, its back on ``wall`` (``x0``: the
     wall at x = 0, ``x1`` at x = W, ``y0``/``y1`` likewise), ``center_m`` = (along the wall,
     height of its centre above the floor), as a window's.  Glossy (a ``roughness``), its face is
-    a mirror-like plane in view of a phone that looks up (:mod:`benchmark.mirrors`)."""
+    a mirror-like plane in view of a phone that looks up (:mod:`benchmark.world.mirrors`)."""
 
     type: Literal["board"]
     wall: Literal["x0", "x1", "y0", "y1"]
@@ -584,7 +584,7 @@ class CameraSpec(Extensible):
     principal_point_px: tuple[Float, Float] | None = None
     distortion: Distortion = Distortion()
     sensor: SensorSpec = SensorSpec()
-    optics: Optics | None = None            # the lens's PSF (benchmark.optics); none by default
+    optics: Optics | None = None            # the lens's PSF (benchmark.render.optics); none by default
 
     _omit: ClassVar[tuple[str, ...]] = ("optics",)
 
@@ -802,7 +802,7 @@ class MotionErrors(Strict):
 class Errors(Extensible):
     """The real world's errors, each source off unless named (a scene without ``errors:`` is the
     clean scene it always was; the dump holds only the sources named).  Every draw comes from the
-    scene seed, the source and the item's ids (:mod:`benchmark.errors_model`)."""
+    scene seed, the source and the item's ids (:mod:`benchmark.world.errors`)."""
 
     _omit: ClassVar[tuple[str, ...]] = ("calibration", "led_survey", "led_tilt", "placement", "motion")
 
@@ -867,9 +867,3 @@ class Scene(Extensible):
 
     def to_dict(self) -> dict:
         return self.model_dump(mode="json", by_alias=True)
-
-    @classmethod
-    def load(cls, source: str, seed: int | None = None) -> "Scene":
-        """A scene file, or a preset name (``paper-sim``), validated (:func:`~benchmark.scene.load_scene`)."""
-        from .loader import load_scene      # the loader builds on this schema: imported when called
-        return load_scene(source, seed=seed)

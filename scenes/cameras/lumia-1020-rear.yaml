@@ -28,7 +28,7 @@ sensor:
   bayer: true                      # chosen: a colour JPEG
   gamma: 2.2                       # chosen: an sRGB-like tone curve
   white_balance: [1.0, 1.0, 1.0]   # chosen
-optics:                            # chosen: the glow around a bulb (benchmark/optics.py), set so
+optics:                            # chosen: the glow around a bulb (benchmark/render/optics.py), set so
   psf:                             # that the rig's bulbs look as in the study's photos (issue 14:
     core_sigma_px: 0.8             # ~130 clipped px, light above 5 % of the peak some 90 x 73 px,
     glare_fraction: 0.4            # above 2 % some 129 x 111 px): the lens's glare and the bulbs'
