@@ -180,3 +180,94 @@ def test_out_cannot_be_the_dataset(tiny, capsys):
     assert evaluate(tiny, tiny, "pnp_sqpnp") == 2
     assert "is the dataset folder" in one_line(capsys)
     assert snapshot(tiny) == before
+
+
+# ---------------------------------------------------------------------- one run at a time
+HOLD = ("import sys, time; from benchmark.run import outdir\n"
+        "with outdir.held(sys.argv[1]):\n"
+        "    print('held', flush=True); time.sleep(60)\n")
+
+
+def test_a_refused_run_touches_nothing_of_the_live_one(tiny, tmp_path, capsys, monkeypatch):
+    """A second evaluate into a folder a live run holds is refused before it cleans anything:
+    the live run's staging folder (which a killed run's would look like) is left as it is."""
+    import subprocess
+    import sys
+    out = tmp_path / "r"
+    live_staging = tmp_path / f"r{outdir.STAGING}live"
+    live_staging.mkdir()
+    (live_staging / "per_frame.csv").write_text("being written\n")
+    p = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "held"
+        with monkeypatch.context() as m:
+            no_detection(m)
+            assert evaluate(tiny, out, "pnp_sqpnp") == 2
+        line = one_line(capsys)
+        assert "another occbench run is writing this report" in line and str(out) in line, line
+        assert (live_staging / "per_frame.csv").read_text() == "being written\n"
+        assert not out.exists()
+    finally:
+        p.kill()
+        p.wait()
+    assert evaluate(tiny, out, "pnp_sqpnp") == 0          # the lock dies with its holder
+    assert not live_staging.exists()                       # now a killed run's: cleaned
+
+
+def test_the_lock_is_reentrant_in_one_process(tmp_path):
+    out = tmp_path / "r"
+    with outdir.held(out):
+        with outdir.replaced(out) as tmp:
+            (tmp / outdir.MARKER).write_text('{"dataset_sha256": "x", "scene": "s"}')
+    assert outdir.is_report(out)
+
+
+def test_a_report_without_its_marker_replaces_nothing(tmp_path):
+    out = tmp_path / "r"
+    with outdir.replaced(out) as tmp:
+        (tmp / outdir.MARKER).write_text('{"dataset_sha256": "x", "scene": "s"}')
+    before = snapshot(out)
+    with pytest.raises(RuntimeError, match="has no meta.json"):
+        with outdir.replaced(out) as tmp:
+            (tmp / "per_frame.csv").write_text("half a report\n")
+    assert snapshot(out) == before and leftovers(tmp_path) == []
+
+
+# ------------------------------------------------------------------ links and store URLs
+def test_a_symlinked_out_is_written_through(tiny, tmp_path):
+    real, link = tmp_path / "real", tmp_path / "link"
+    assert evaluate(tiny, real, "pnp_epnp") == 0
+    link.symlink_to(real, target_is_directory=True)
+    assert evaluate(tiny, link, "pnp_sqpnp") == 0
+    assert link.is_symlink() and link.resolve() == real.resolve()
+    assert set(pd.read_csv(real / "per_frame.csv").solver) == {"pnp_sqpnp"}
+    assert leftovers(tmp_path) == []
+
+
+def test_a_url_out_without_its_filesystem_is_refused_and_names_the_package(tiny, tmp_path, capsys,
+                                                                           monkeypatch):
+    pytest.importorskip("fsspec")
+    import importlib.util
+    if importlib.util.find_spec("s3fs") is not None:
+        pytest.skip("s3fs is installed: the missing-backend case cannot be shown")
+    monkeypatch.chdir(tmp_path)
+    no_detection(monkeypatch)
+    assert evaluate(tiny, "s3://bucket/report", "pnp_sqpnp") == 2
+    line = one_line(capsys)
+    assert "s3://bucket/report" in line and "pip install s3fs" in line, line
+    assert list(tmp_path.iterdir()) == []                  # no folder named 's3:'
+
+
+def test_a_store_url_out_holds_the_whole_report(tiny):
+    """memory:// is fsspec's in-process store: the report is put there, meta.json included, and a
+    second report drops the first one's objects that it does not hold."""
+    fsspec = pytest.importorskip("fsspec")
+    fs = fsspec.filesystem("memory")
+    url = "memory://occbench-test/report"
+    assert evaluate(tiny, url, "pnp_sqpnp", "pnp_epnp") == 0
+    names = {k.rsplit("/", 1)[-1] for k in fs.find("/occbench-test/report")}
+    assert {"meta.json", "per_frame.csv", "pe_map_pnp_sqpnp.png", "pe_map_pnp_epnp.png"} <= names
+    assert evaluate(tiny, url, "pnp_epnp") == 0
+    names = {k.rsplit("/", 1)[-1] for k in fs.find("/occbench-test/report")}
+    assert "pe_map_pnp_epnp.png" in names and "pe_map_pnp_sqpnp.png" not in names
+    fs.rm("/occbench-test", recursive=True)

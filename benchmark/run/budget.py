@@ -24,6 +24,8 @@ from typing import Sequence
 import pandas as pd
 
 from benchmark.core.exceptions import UsageError
+from benchmark.data.store import StorePath
+from benchmark.run import outdir
 from benchmark.scene import Scene
 
 RENDER_SIDE = ("led_tilt", "motion")
@@ -116,7 +118,10 @@ def run_budget(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None =
     from benchmark.run.evaluation import evaluate_dataset
     from benchmark.run.rendering import render_dataset
 
-    out = Path(out)
+    out = outdir.resolve(out)
+    if isinstance(out, StorePath):   # its datasets and runs are resumed in place, file by file
+        raise UsageError(f"--out {out}: a budget folder is local; give a folder path (its datasets "
+                         "are rendered and resumed there)")
     rows, cost, tables = plan_budget(scene), [], []
     try:       # what an earlier run measured for the sources a rerun skips
         before = {r.source: r._asdict() for r in pd.read_csv(out / "cost.csv").itertuples(index=False)}

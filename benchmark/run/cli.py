@@ -10,7 +10,6 @@ import argparse
 import errno
 import logging
 import sys
-from pathlib import Path
 
 from benchmark.core.exceptions import OccbenchError, UsageError
 
@@ -270,11 +269,11 @@ def _render_kw(args) -> dict:
                 writes=args.writes, shards=args.shards)
 
 
-def _print_table(table, out: Path) -> None:
+def _print_table(table, out: str) -> None:
     cols = [c for c in ("solver", "led_count", "rmse_3d_m", "median_m", "fail_rate", "n_frames")
             if c in table.columns]
     print(table[cols].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-    print(f"\nreport written to {out}/")
+    print(f"\nreport written to {str(out).rstrip('/')}/")
 
 
 def dispatch(args) -> int:
@@ -288,11 +287,11 @@ def dispatch(args) -> int:
     elif args.command == "evaluate":
         table = pipeline.evaluate_dataset(args.dataset, args.out, solvers=args.solvers, mode=args.mode,
                                           timeout_s=args.timeout, progress=progress)
-        _print_table(table, Path(args.out))
+        _print_table(table, args.out)
     elif args.command == "run":
         table = pipeline.run(_scene(args), args.out, solvers=args.solvers, mode=args.mode,
                              progress=progress, dataset=args.dataset, **_render_kw(args))
-        _print_table(table, Path(args.out))
+        _print_table(table, args.out)
     elif args.command == "budget":
         from benchmark.run.budget import run_budget
 
@@ -308,8 +307,8 @@ def dispatch(args) -> int:
             print(f"occbench: note: {note}", file=sys.stderr)
         df = detect_inputs(inputs)
         if args.out:
-            from benchmark.data.store import atomic_write
-            atomic_write(args.out, df.to_csv(index=False))
+            from benchmark.data.store import atomic_write, location
+            atomic_write(location(args.out), df.to_csv(index=False))
             print(f"{len(df)} LED(s) written to {args.out}")
         else:
             print(df.to_csv(index=False), end="")
@@ -331,7 +330,7 @@ def dispatch(args) -> int:
     elif args.command == "score":
         table = pipeline.score_estimates(args.dataset, args.estimates, args.out, name=args.name,
                                          mode=args.mode, progress=progress)
-        _print_table(table, Path(args.out))
+        _print_table(table, args.out)
     elif args.command == "leaderboard":
         return _leaderboard(args, progress)
     elif args.command == "solvers":

@@ -165,7 +165,6 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
         last = now
 
     specs = solver_specs(solvers)       # every spec checked before any work
-    out = Path(out)
     # the run is written into a staging folder that replaces ``out`` in one step at the end:
     # an error, Ctrl-C or kill leaves the previous report as it was
     with outdir.replaced(out, keep=_kept(out, dataset)) as tmp:
@@ -195,10 +194,10 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
 def _kept(out: Path, dataset: str | Path) -> tuple[str, ...]:
     """The entry of the report folder ``out`` that holds the dataset (``occbench run``'s
     ``OUT/dataset``), kept when the report is replaced; a report cannot replace its dataset."""
-    d = location(dataset)
-    if isinstance(d, StorePath):         # an object store's dataset is in no report folder
-        return ()
-    o, d = Path(out).resolve(), d.resolve()
+    d, o = location(dataset), outdir.resolve(out)
+    if isinstance(d, StorePath) or isinstance(o, StorePath):    # a store's dataset or report is in
+        return ()                                               # no local report folder
+    o, d = o.resolve(), d.resolve()
     if o == d:
         raise UsageError(f"--out {out}: is the dataset folder; choose another --out")
     return (d.relative_to(o).parts[0],) if d.is_relative_to(o) else ()
@@ -207,11 +206,12 @@ def _kept(out: Path, dataset: str | Path) -> tuple[str, ...]:
 def run(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None = None, mode: str | None = None,
         progress: bool = True, dataset: str | Path | None = None, **render_kw) -> pd.DataFrame:
     """Render (or resume) the scene's dataset, evaluate every solver, and report into ``out``."""
-    out = Path(out)
+    out = outdir.resolve(out)
     ds_dir = location(dataset) if dataset else out / "dataset"
-    outdir.check_early(out, _kept(out, ds_dir))     # before the render, which may take hours
-    render_dataset(scene, ds_dir, progress=progress, **render_kw)
-    return evaluate_dataset(ds_dir, out, solvers=solvers, mode=mode, progress=progress)
+    with outdir.held(out):                          # one run at a time, from before the render
+        outdir.check_early(out, _kept(out, ds_dir))     # before the render, which may take hours
+        render_dataset(scene, ds_dir, progress=progress, **render_kw)
+        return evaluate_dataset(ds_dir, out, solvers=solvers, mode=mode, progress=progress)
 
 
 def score_estimates(dataset: str | Path, estimates: str | Path, out: str | Path,
@@ -225,7 +225,6 @@ def score_estimates(dataset: str | Path, estimates: str | Path, out: str | Path,
 
     if mode is not None and mode not in MODES:
         raise UsageError(f"mode: {mode!r} is not one of {', '.join(MODES)}")
-    out = Path(out)
     with outdir.replaced(out, keep=_kept(out, dataset)) as tmp:     # one whole report, as evaluate's
         ds = open_dataset(dataset)
         mode, threshold = scene_evaluation(ds.scene, mode)
