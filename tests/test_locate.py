@@ -172,7 +172,8 @@ def test_mirrored_map_is_named(files, capsys):
     write_leds(files / "mirrored.csv", POS * np.array([-1.0, 1.0, 1.0]))
     assert run(files, "--json", leds="mirrored.csv") == 2
     cap = capsys.readouterr()
-    assert json.loads(cap.out) == {"ok": False, "error": cap.err.strip()[len("occbench: error: "):]}
+    assert json.loads(cap.out) == {"ok": False, "status": "error",
+                                   "error": cap.err.strip()[len("occbench: error: "):]}
     assert "above the LEDs" in cap.err and "mirrored" in cap.err and len(cap.err.strip().splitlines()) == 1
 
 
@@ -203,3 +204,92 @@ def test_photo_that_does_not_fit_the_calibration(files, capsys):
 def test_bad_imu_option(files, capsys):
     assert run(files, "--imu", "1,2") == 2
     assert "--imu" in one_error_line(capsys)
+
+
+# ----------------------------------------------------------------- the plausibility gate
+def write_camera(path, row_time_s):
+    path.write_text(json.dumps({"K": CAM.K.tolist(), "distortion": CAM.dist5.tolist(),
+                                "resolution_px": [CAM.width, CAM.height], "row_time_s": row_time_s}))
+
+
+@pytest.mark.parametrize("factor", [0.8, 1.25, 1.5])
+def test_a_wrong_line_time_never_gives_a_confident_wrong_fix(files, capsys, factor):
+    """A camera.json whose row_time_s is off scales every decoded frequency: the ids come out
+    wrong or not at all. Either locate refuses (exit 2, one line) or it is right to 5 cm."""
+    write_camera(files / f"camera_{factor}.json", CAM.row_time_s * factor)
+    from benchmark.run.cli import main
+    code = main(["locate", str(files / "photo.jpg"), "--camera", str(files / f"camera_{factor}.json"),
+                 "--leds", str(files / "leds.csv"), "--json"])
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
+    if code == 0:
+        assert np.linalg.norm(np.array(doc["position_m"]) - C_TRUE) < 0.05, doc
+    else:
+        assert code == 2 and doc["ok"] is False and doc["status"] in ("refused", "error"), doc
+        assert len(cap.err.strip().splitlines()) == 1, cap.err
+
+
+def test_an_imu_gravity_far_from_the_fix_is_refused(files, capsys):
+    g_true, _ = imu_from_rotation(R_TRUE)
+    axis = np.cross(g_true, [1.0, 0.0, 0.0])
+    axis /= np.linalg.norm(axis)
+    a = np.radians(77)                      # Rodrigues: g turned 77 degrees about an axis ⟂ to it
+    g = g_true * np.cos(a) + np.cross(axis, g_true) * np.sin(a)
+    assert run(files, "--json", "--imu", ",".join(f"{x:.6f}" for x in g)) == 2
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
+    assert doc["status"] == "refused" and doc["test"] == "gravity", doc
+    assert "77.0 deg from the IMU's" in doc["error"] and len(cap.err.strip().splitlines()) == 1
+    assert run(files, "--imu", ",".join(f"{x:.6f}" for x in g_true)) == 0     # the true one passes
+
+
+def test_position_test_refuses_a_camera_on_the_led_plane():
+    from benchmark.run.plausibility import position_test
+    X = led_map().positions
+    assert position_test(CAM, R_TRUE, C_TRUE, X) is None
+    on_plane = np.array([0.2, -0.1, 2.75])
+    r = position_test(CAM, R_TRUE, on_plane, X)
+    assert r.test == "position" and "0.050 m below" in r.reason
+    assert position_test(CAM, R_TRUE, np.array([0.2, -0.1, 2.0]), X, margin_m=1.0).test == "position"
+    behind = phone_rotation(0.0, np.radians(180), 0.0)          # looking down at the floor
+    assert "outside the camera's view" in position_test(CAM, behind, C_TRUE, X).reason
+
+
+def test_residual_test_is_a_chi_square_test_at_its_level():
+    """A good fix's residuals (Rayleigh-distributed norms at σ per coordinate) pass at the test's
+    rate; ones 3 times too large do not."""
+    from scipy.stats import chi2
+    from benchmark.run.plausibility import RESIDUAL_P, residual_test
+    g = np.random.default_rng(3)
+    n, sigma = 6, 0.3
+    sig = np.full(n, sigma)
+    refused = sum(residual_test(np.hypot(*g.normal(0, sigma, (2, n))), sig) is not None
+                  for _ in range(4000))
+    # with the pose fitted the residual has 2n - 6 dof, here 2n: the test refuses a little more
+    # often than its level, at most P(chi2_{2n} > chi2_{2n-6}^-1(1 - p))
+    bound = chi2.sf(chi2.isf(RESIDUAL_P, 2 * n - 6), 2 * n)
+    assert refused / 4000 <= bound + 4 * np.sqrt(bound / 4000), (refused, bound)
+    big = residual_test(np.hypot(*g.normal(0, 3 * sigma, (2, n))), sig)
+    assert big is not None and big.test == "residual" and "over 6 degrees of freedom" in big.reason
+    assert residual_test(np.full(3, 100.0), np.full(3, 0.1)) is None      # 3 LEDs: no dof
+
+
+def test_centroid_sigmas_add_the_model_term_in_quadrature():
+    from benchmark.run.plausibility import SHAPE_FRACTION, centroid_sigmas
+    s = centroid_sigmas(np.array([0.03, np.nan]), np.array([4.0, 10.0]))
+    np.testing.assert_allclose(s, [np.hypot(0.03, SHAPE_FRACTION * 4.0), SHAPE_FRACTION * 10.0])
+    np.testing.assert_allclose(centroid_sigmas(np.array([0.03]), np.array([4.0]), 0.7), [0.7])
+
+
+def test_a_map_whose_leds_moved_is_refused_by_the_residuals(files, capsys):
+    """Every LED about 4 mm off where the map says (a wrong survey), solved by a PnP that fits every LED
+    it is given, with the detector's accuracy stated (0.3 px): the residuals (a few px) contradict
+    it, and the fix is refused rather than printed with a σ of micrometres."""
+    g = np.random.default_rng(11)
+    moved = POS + np.c_[g.normal(0, 0.004, (len(POS), 2)), np.zeros(len(POS))]
+    write_leds(files / "moved.csv", moved)
+    args = ("--json", "--solver", "pnp_sqpnp", "--centroid-sigma", "0.3")
+    assert run(files, *args, leds="moved.csv") == 2
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["status"] == "refused" and doc["test"] == "residual", doc
+    assert run(files, *args) == 0                   # the true map passes the same test

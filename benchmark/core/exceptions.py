@@ -30,3 +30,12 @@ class DetectError(OccbenchError, ValueError):
 
 class UsageError(OccbenchError, ValueError):
     """Command-line options that contradict each other or name nothing; one line."""
+
+
+class FixRefused(DetectError):
+    """A pose ``locate`` found and refuses to print: it fails a plausibility test
+    (:mod:`benchmark.run.plausibility`); ``test`` names it, ``str()`` is one line."""
+
+    def __init__(self, message: str, test: str):
+        super().__init__(message)
+        self.test = test

@@ -11,7 +11,7 @@ import errno
 import logging
 import sys
 
-from benchmark.core.exceptions import OccbenchError, UsageError
+from benchmark.core.exceptions import FixRefused, OccbenchError, UsageError
 
 EXIT_OK, EXIT_BUG, EXIT_USER, EXIT_DIFFERS, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 EXIT_CODES = {EXIT_OK: "success", EXIT_BUG: "a bug in occbench (--debug shows the traceback)",
@@ -21,6 +21,7 @@ EXIT_CODES = {EXIT_OK: "success", EXIT_BUG: "a bug in occbench (--debug shows th
 # OS errors that are the user's to fix when they name a path: missing, not allowed, read-only,
 # a folder for a file or the other way round, already there, a full disk or quota, a name too
 # long, a loop of links.
+FULL_ERRNOS = frozenset({errno.ENOSPC, *([errno.EDQUOT] if hasattr(errno, "EDQUOT") else [])})
 USER_ERRNOS = frozenset({errno.ENOENT, errno.EACCES, errno.EPERM, errno.EROFS, errno.EISDIR,
                          errno.ENOTDIR, errno.EEXIST, errno.ENOSPC, errno.ENAMETOOLONG, errno.ELOOP,
                          *([errno.EDQUOT] if hasattr(errno, "EDQUOT") else [])})
@@ -182,7 +183,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--imu", metavar="GX,GY,GZ[,YAW_DEG]",
                    help="gravity in the camera frame (towards the floor) and optionally the compass "
                         "yaw of the camera's x axis (degrees): breaks the 3-LED tie; aoa_imu needs both")
-    p.add_argument("--json", action="store_true", help="print one JSON object (also on errors: ok false)")
+    p.add_argument("--margin", type=float, default=0.1, metavar="M",
+                   help="refuse a fix less than M metres below the LEDs it used (default 0.1)")
+    p.add_argument("--centroid-sigma", type=float, metavar="PX",
+                   help="each centroid's 1-sigma (px) for the residual test, instead of the detector's "
+                        "estimate from the blob's own signal and size")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object, also on any error: ok false, status refused (with the "
+                        "failed test) or error")
 
     p = command("score", help="score an estimates CSV made by an external solver",
                        description="Validate and score estimates written by a solver in any language "
@@ -319,10 +327,11 @@ def dispatch(args) -> int:
 
         try:
             loc = locate_files(args.photo, args.camera, args.leds, args.solver,
-                               parse_imu(args.imu) if args.imu else None)
-        except OccbenchError as exc:
+                               parse_imu(args.imu) if args.imu else None, margin_m=args.margin,
+                               centroid_sigma_px=args.centroid_sigma)
+        except BaseException as exc:             # --json: one object on every way out
             if args.json:
-                print(json.dumps({"ok": False, "error": str(exc).splitlines()[0]}))
+                print(json.dumps(locate_error_json(exc)))
             raise
         for note in loc.notes:
             print(f"occbench: note: {note}", file=sys.stderr)
@@ -366,7 +375,26 @@ def user_error(exc: BaseException) -> str | None:
     if isinstance(exc, OSError) and exc.errno in USER_ERRNOS and exc.filename is not None:
         where = f"{exc.filename} -> {exc.filename2}" if exc.filename2 is not None else f"{exc.filename}"
         return f"{where}: {exc.strerror or errno.errorcode.get(exc.errno, exc.errno)}"
+    if isinstance(exc, OSError) and exc.errno in FULL_ERRNOS:     # a write names no file
+        return (f"{exc.strerror or errno.errorcode.get(exc.errno)}: the disk (or quota) is full; free "
+                "space or write elsewhere, then rerun the same command (it resumes)")
     return None
+
+
+def locate_error_json(exc: BaseException) -> dict:
+    """``locate --json``'s object when no fix is printed: ``status`` ``refused`` (a fix that failed
+    a plausibility test, named in ``test``), ``error`` (the user's to fix), ``interrupted`` or
+    ``internal-error`` (a bug in occbench)."""
+    if isinstance(exc, KeyboardInterrupt):
+        return {"ok": False, "status": "interrupted", "error": "interrupted"}
+    msg = user_error(exc)
+    if msg is None:
+        text = str(exc).strip().splitlines()
+        return {"ok": False, "status": "internal-error",
+                "error": f"{type(exc).__name__}{': ' + text[0] if text else ''}"}
+    if isinstance(exc, FixRefused):
+        return {"ok": False, "status": "refused", "test": exc.test, "error": msg}
+    return {"ok": False, "status": "error", "error": msg}
 
 
 def main(argv: list[str] | None = None) -> int:

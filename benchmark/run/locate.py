@@ -33,6 +33,8 @@ contradicts: one that puts the camera above its LEDs (a mirrored map: x or y fli
 pointing down), found by fitting the pose without that constraint, and with the map mirrored;
 a photo that does not fit the calibration (the readers' check) or is turned against it.  A solver
 that gives no pose otherwise is a :class:`~benchmark.core.exceptions.SolverError` with its reason.
+A pose that fails a test of :mod:`benchmark.run.plausibility` (position, size, gravity, residual) is
+never returned: :class:`~benchmark.core.exceptions.FixRefused` names the test and by how much.
 """
 from __future__ import annotations
 
@@ -42,9 +44,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from benchmark.core.camera import Camera
-from benchmark.core.exceptions import DetectError, SolverError, UsageError
+from benchmark.core.exceptions import DetectError, FixRefused, SolverError, UsageError
 from benchmark.core.frames import LedMap, quat_from_matrix
 from benchmark.core.records import Detections, Estimate, Observation
+from benchmark.run.plausibility import BELOW_MARGIN_M, centroid_sigmas, check_fix
 from benchmark.core.frames import ImuPrior
 
 DEFAULT_SOLVER = "p3p_lambdatwist"
@@ -131,7 +134,7 @@ def parse_imu(text: str) -> ImuPrior:
 
 
 def locate_files(photo, camera_json, leds_csv, solver: str = DEFAULT_SOLVER,
-                 imu: ImuPrior | None = None) -> Location:
+                 imu: ImuPrior | None = None, **gate) -> Location:
     """``occbench locate``: a photo file, its camera.json and the leds.csv → :class:`Location`.
 
     A photo of another size than the calibration's is taken as the camera's image scaled (the
@@ -146,13 +149,16 @@ def locate_files(photo, camera_json, leds_csv, solver: str = DEFAULT_SOLVER,
         raise DetectError(f"{photo}: image is {w}x{h} but {camera_json} says {cam.width}x{cam.height}: "
                           "turned against the calibration; locate needs the photo the camera's way up "
                           "(turn it back by 90 degrees, or give a camera.json for this orientation)")
-    return locate(inputs, solver, imu, photo=str(photo), led_map=str(leds_csv))
+    return locate(inputs, solver, imu, photo=str(photo), led_map=str(leds_csv), **gate)
 
 
 def locate(inputs, solver: str = DEFAULT_SOLVER, imu: ImuPrior | None = None,
-           photo: str = "photo", led_map: str = "leds") -> Location:
+           photo: str = "photo", led_map: str = "leds", *, margin_m: float = BELOW_MARGIN_M,
+           centroid_sigma_px: float | None = None) -> Location:
     """The camera's pose from a photo's :class:`~benchmark.detect.DetectInputs` (``photo`` and
-    ``led_map`` name the files in errors)."""
+    ``led_map`` name the files in errors), refused (:class:`~benchmark.core.exceptions.FixRefused`)
+    where it fails a test of :mod:`benchmark.run.plausibility` (``margin_m``: how far below its LEDs
+    the camera must be; ``centroid_sigma_px``: each centroid's 1σ, instead of the estimate)."""
     from benchmark.solve.registry import make_solver
 
     from benchmark.detect import detect
@@ -179,8 +185,14 @@ def locate(inputs, solver: str = DEFAULT_SOLVER, imu: ImuPrior | None = None,
     used = used_det.take(np.nonzero(keep)[0])
     X = leds.lookup(used.led_id)
     res = _residuals(cam, X, used.uv, R, C)
+    floors = centroid_floors_px(inputs.image, used)
+    sigmas = centroid_sigmas(floors, np.sqrt(used.area / np.pi), centroid_sigma_px)
+    radius = np.asarray(leds.radius_m, dtype=float)[leds.row_of_id[np.asarray(used.led_id, dtype=np.int64)]]
+    refusal = check_fix(cam, R, C, X, res, sigmas, radius, used.area, imu, margin_m)
+    if refusal is not None:
+        raise FixRefused(f"{photo}: the fix is refused ({refusal.test} test): {refusal.reason}", refusal.test)
     s_res = _residual_sigma(res)
-    s_floor = centroid_floor_px(inputs.image, used)
+    s_floor = _rms_finite(floors)
     sigma = float(np.fmax(s_res, s_floor))            # NaN only where neither is known
     from benchmark.score.metrics import crlb_position_cov
 
@@ -220,9 +232,19 @@ def _residual_sigma(res: np.ndarray) -> float:
     return float(np.sqrt(np.sum(res ** 2) / dof)) if dof > 0 else float("nan")
 
 
+def _rms_finite(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
+
+
 def centroid_floor_px(image: np.ndarray, det: Detections) -> float:
-    """The RMS over the blobs of σ_noise / √(Σ (∂I/∂s)²) (the module docstring, (b)): s is the
-    axis along which the blob's pixels vary least (along its lines: stripes vary across them),
+    """The RMS over the blobs of :func:`centroid_floors_px` (the module docstring, (b))."""
+    return _rms_finite(centroid_floors_px(image, det))
+
+
+def centroid_floors_px(image: np.ndarray, det: Detections) -> np.ndarray:
+    """Each blob's σ_noise / √(Σ (∂I/∂s)²) (px; NaN where its noise outweighs its gradients): s is
+    the axis along which the blob's pixels vary least (along its lines: stripes vary across them),
     the gradient the central difference of the grey values, less its noise's own share."""
     from benchmark.detect.background import diff_sigma, to_gray
 
@@ -235,14 +257,13 @@ def centroid_floor_px(image: np.ndarray, det: Detections) -> float:
         y0, y1 = max(int(v) - r, 0), min(int(v) + r + 2, H)
         x0, x1 = max(int(u) - r, 0), min(int(u) + r + 2, W)
         sub = gray[y0:y1, x0:x1].astype(np.float64)
-        if min(sub.shape) < 3:
-            continue
-        gy = 0.5 * (sub[2:, 1:-1] - sub[:-2, 1:-1])
-        gx = 0.5 * (sub[1:-1, 2:] - sub[1:-1, :-2])
-        energy = min(float(np.sum(gx * gx)), float(np.sum(gy * gy))) - 0.5 * noise ** 2 * gx.size
-        if energy > 0:
-            out.append(noise ** 2 / energy)
-    return float(np.sqrt(np.mean(out))) if out else float("nan")
+        energy = -1.0
+        if min(sub.shape) >= 3:
+            gy = 0.5 * (sub[2:, 1:-1] - sub[:-2, 1:-1])
+            gx = 0.5 * (sub[1:-1, 2:] - sub[1:-1, :-2])
+            energy = min(float(np.sum(gx * gx)), float(np.sum(gy * gy))) - 0.5 * noise ** 2 * gx.size
+        out.append(math.sqrt(noise ** 2 / energy) if energy > 0 else float("nan"))
+    return np.asarray(out, dtype=float)
 
 
 def _notes(est: Estimate, used: Detections, outliers: set) -> list[str]:
