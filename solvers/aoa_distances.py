@@ -57,6 +57,8 @@ def procrustes(P: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @dataclass
 class AoaDistances:
     """Ranges along the bearings fitted to the LED-to-LED distances, then Procrustes (Luxapose)."""
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {"max_rms_px": (0.0, None), "max_nfev": (1, 1_000_000)}
 
     name: ClassVar[str] = "aoa_distances"
     description: ClassVar[str] = "Luxapose AoA: ranges fitted to LED-to-LED distances, then Procrustes"

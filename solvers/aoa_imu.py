@@ -30,6 +30,8 @@ from solvers import _common as cm
 @dataclass
 class AoaImu:
     """IMU rotation (gravity + compass yaw), position by linear least squares over the bearing rays."""
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {"max_rms_px": (0.0, None), "max_miss_deg": (0.0, 180.0), "min_ray_angle_deg": (0.0, 90.0)}
 
     name: ClassVar[str] = "aoa_imu"
     description: ClassVar[str] = "IMU rotation (gravity + yaw), position by least squares over bearing rays"

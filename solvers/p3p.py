@@ -37,6 +37,8 @@ from solvers import view_angle as _va  # noqa: F401  (the 3-LED candidates use i
 @dataclass
 class P3pLambdaTwist:
     """Lambda Twist P3P in LO-RANSAC (poselib), then LM in pixels on the inliers."""
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {"threshold_px": (0.0, None), "min_iterations": (0, 10_000_000), "max_iterations": (1, 10_000_000), "success_prob": (0.0, 1.0), "max_rms_px": (0.0, None), "seed": (0, None)}
 
     name: ClassVar[str] = "p3p_lambdatwist"
     description: ClassVar[str] = ("Lambda Twist P3P in LO-RANSAC (poselib) + LM in pixels; "

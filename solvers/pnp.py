@@ -45,6 +45,8 @@ _I3.flags.writeable = False
 
 @dataclass
 class _OpenCvPnp:
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {"max_rms_px": (0.0, None), "max_iter": (0, 100_000)}
     refine: bool = True
     max_rms_px: float = 5.0
     max_iter: int = 50

@@ -204,6 +204,8 @@ def vertical_pnp(bearings: np.ndarray, X: np.ndarray, gravity_c: np.ndarray,
 @dataclass
 class PnpGravity:
     """Pixel-space MAP pose with the IMU's gravity as a tilt prior (yaw only from a precise compass)."""
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {"pixel_sigma_px": (0.0, None), "min_sigma_deg": (0.0, 180.0), "yaw_max_sigma_deg": (0.0, 180.0), "max_rms_px": (0.0, None), "max_iter": (0, 100_000)}
 
     name: ClassVar[str] = "pnp_gravity"
     description: ClassVar[str] = ("MAP pose in pixels with the IMU's gravity as a tilt prior, from a linear "

@@ -61,6 +61,8 @@ from solvers.p3p import P3pLambdaTwist
 @dataclass
 class PnpRobust:
     """LO-RANSAC over the detections (one per id), then LM in pixels with the Cauchy loss on the consensus."""
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {"threshold_px": (0.0, None), "cauchy_scale_px": (0.0, None), "min_iterations": (0, 10_000_000), "max_iterations": (1, 10_000_000), "success_prob": (0.0, 1.0), "max_rms_px": (0.0, None), "seed": (0, None)}
 
     name: ClassVar[str] = "pnp_robust"
     description: ClassVar[str] = ("LO-RANSAC (P3P, poselib) over every detection, one per LED id, "

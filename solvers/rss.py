@@ -52,6 +52,8 @@ from solvers import _common as cm
 @dataclass
 class RssTrilateration:
     """2-D trilateration from each LED's received flux (the fixtures' intensity profile, known camera height)."""
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {"camera_z_m": (-100.0, 100.0), "max_log_residual": (0.0, None), "margin_m": (0.0, 100.0)}
 
     name: ClassVar[str] = "rss_trilateration"
     description: ClassVar[str] = "2-D RSS: blob fluxes -> ranges (Lambertian or the diffuser's profile) -> trilateration (known height)"

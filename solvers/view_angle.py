@@ -116,6 +116,8 @@ def lm_polish(C0: np.ndarray, X: np.ndarray, measured: np.ndarray, max_nfev: int
 @dataclass
 class _VaBase:
     """Parameters shared by the VA solvers."""
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {"margin_m": (0.0, 100.0), "below_floor_m": (0.0, 100.0), "ceiling_gap_m": (0.0, 10.0), "max_rms_px": (0.0, None)}
 
     margin_m: float = 1.0          # search box: beyond the LED map's x/y extents
     below_floor_m: float = 0.25    # search box: below the floor (z = 0)
@@ -163,6 +165,8 @@ class _IcaSearch(_VaBase):
     ``(seed, 'va_ica', frame id)`` whichever of the two solvers runs it, so that on the same frame
     both run the same ICA: ``va_ica_paper``'s answer is ``va_ica``'s ``info['ica_position']``.
     """
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {**_VaBase.OPTION_RANGES, "n_countries": (2, 100_000), "n_imperialists": (1, 100_000), "max_decades": (1, 1_000_000), "beta": (0.0, 10.0), "gamma": (0.0, 3.1416), "revolution_rate": (0.0, 1.0), "revolution_damping": (0.0, 1.0), "xi": (0.0, 1.0), "seed": (0, None)}
 
     STREAM: ClassVar[str] = "va_ica"
 
@@ -321,6 +325,8 @@ class VaLm(_VaBase):
     Exactly 3 LEDs: the zeros are the P3P roots; the shared rule picks one (``solvers._common``).
     Parameters: the search box (:class:`_VaBase`), ``n_starts``, ``max_nfev``.
     """
+    #: each numeric option's inclusive range, checked before any work (None: unbounded)
+    OPTION_RANGES: ClassVar[dict] = {**_VaBase.OPTION_RANGES, "n_starts": (1, 1000), "max_nfev": (1, 1_000_000)}
 
     name: ClassVar[str] = "va_lm"
     description: ClassVar[str] = "view-angle cost minimised by Levenberg-Marquardt (P3P + multi-start init)"

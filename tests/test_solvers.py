@@ -567,3 +567,35 @@ def test_ippe_takes_a_surveyed_ceiling_that_is_planar_only_to_its_survey():
             assert e.ok and np.linalg.norm(e.position_m - C) < 1e-6, e.info
         else:
             assert not e.ok and "coplanar" in e.info["reason"], e.info
+
+
+def test_every_builtin_numeric_option_declares_its_range():
+    from benchmark.solve.registry import available_solvers, option_table
+    for name, info in available_solvers().items():
+        if not info.builtin:
+            continue
+        for opt, typ, default, span in option_table(info.factory):
+            if typ in ("int", "float"):
+                assert span, f"{name}: option {opt} ({typ}) declares no range in OPTION_RANGES"
+            if span and default is not None:   # every default lies inside its own range
+                lo, hi = info.factory.OPTION_RANGES[opt]
+                assert (lo is None or default >= lo) and (hi is None or default <= hi), (name, opt)
+
+
+@pytest.mark.parametrize("spec", ["va_ica:n_countries=-10", "va_ica:revolution_rate=1.5",
+                                  "p3p_lambdatwist:success_prob=2", "pnp_sqpnp:max_iter=-1"])
+def test_an_option_outside_its_range_is_refused_before_any_work(spec):
+    from benchmark.core.exceptions import SolverError
+    from benchmark.solve.registry import make_solver
+    key = spec.split(":")[1].split("=")[0]
+    with pytest.raises(SolverError, match=rf"option {key}=.* is outside its range \["):
+        make_solver(spec)
+    with pytest.raises(SolverError, match="outside its range"):    # the same from Python
+        make_solver(spec.split(":")[0], **{key: -10**6})
+
+
+def test_solvers_options_lists_types_defaults_and_ranges(capsys):
+    from benchmark.run.cli import main
+    assert main(["solvers", "--options"]) == 0
+    out = capsys.readouterr().out
+    assert "n_countries" in out and "[2, 100000]" in out and "success_prob" in out

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import errno
 import logging
+import os
 import sys
 
 from benchmark.core.exceptions import FixRefused, OccbenchError, UsageError
@@ -230,8 +231,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spp", type=int, metavar="N", help="samples per pixel (overrides render.spp)")
     _eval_args(p)
 
-    command("solvers", help="list the available solvers",
-                   description="List built-in and installed solvers with what each uses.")
+    p = command("solvers", help="list the available solvers",
+                description="List built-in and installed solvers with what each uses.")
+    p.add_argument("--options", action="store_true",
+                   help="also list each solver's options: name, type, default and the range that "
+                        "--solver NAME:OPT=VAL is checked against before any work")
     return ap
 
 
@@ -343,10 +347,13 @@ def dispatch(args) -> int:
     elif args.command == "leaderboard":
         return _leaderboard(args, progress)
     elif args.command == "solvers":
-        from benchmark.solve.registry import available_solvers
+        from benchmark.solve.registry import available_solvers, option_table
 
         for name, info in available_solvers().items():
             print(f"{name:20s} {info.inputs:14s} {info.description}")
+            if args.options and info.factory is not None:
+                for opt, typ, default, span in option_table(info.factory):
+                    print(f"    {opt:22s} {typ:6s} default {default!r:12s} {span}")
     return EXIT_OK
 
 
@@ -408,6 +415,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("occbench: interrupted; rerun the same command to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:          # the reader went away (`| head`): quiet, as a Unix tool is
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # no error at exit's flush
+        return EXIT_OK
     except Exception as exc:  # noqa: BLE001 - the one place errors become exit codes
         msg = user_error(exc)
         if msg is not None:

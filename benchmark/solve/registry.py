@@ -186,6 +186,41 @@ def _param_type(p: inspect.Parameter) -> type | None:
     return a if a in (bool, int, float, str) else None
 
 
+def option_ranges(factory: Any) -> dict[str, tuple[float | None, float | None]]:
+    """``factory``'s declared ranges: its class attribute ``OPTION_RANGES``, ``{name: (low, high)}``
+    (inclusive; None for no bound).  Every numeric option of a built-in declares one."""
+    return dict(getattr(factory, "OPTION_RANGES", None) or {})
+
+
+def check_ranges(factory: Any, values: dict[str, Any], spec: str) -> None:
+    """A :class:`SolverError` for the first option outside its declared range, before any work."""
+    for key, value in values.items():
+        low, high = option_ranges(factory).get(key, (None, None))
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue
+        if (low is not None and value < low) or (high is not None and value > high):
+            raise SolverError(f"{spec}: option {key}={value!r} is outside its range "
+                              f"[{'-inf' if low is None else low}, {'inf' if high is None else high}]")
+
+
+def option_table(factory: Any) -> list[tuple[str, str, Any, str]]:
+    """(name, type, default, range) of each option ``factory`` takes, for ``occbench solvers --options``."""
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return []
+    ranges = option_ranges(factory)
+    rows = []
+    for n, p in sig.parameters.items():
+        if p.kind not in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY):
+            continue
+        typ = _param_type(p)
+        low, high = ranges.get(n, (None, None))
+        span = "" if n not in ranges else f"[{'-inf' if low is None else low}, {'inf' if high is None else high}]"
+        rows.append((n, getattr(typ, "__name__", "?"), None if p.default is p.empty else p.default, span))
+    return rows
+
+
 def _convert(key: str, value: str, typ: type | None, spec: str) -> Any:
     if typ is bool:
         if value.lower() not in ("true", "false"):
@@ -302,6 +337,7 @@ def make_solver(name_or_spec: str, **params: Any) -> Any:
     both = sorted(set(opts) & set(params))
     if both:
         raise SolverError(f"{name_or_spec}: option {both[0]} is given twice (in the spec and as a parameter)")
+    check_ranges(factory, {**opts, **params}, name_or_spec)
     try:
         solver = factory(**opts, **params)
     except TypeError as e:
