@@ -679,3 +679,42 @@ def test_a_read_only_dataset_folder_is_2_naming_the_lock(tmp_path, monkeypatch, 
     out = tmp_path / "ro"
     assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(out), *TINY]) == 2
     assert one_line_error(capsys) == f"occbench: error: {out / dataset.LOCK}: Read-only file system"
+
+
+# --------------------------------------------------------- deep JSON, a full disk (issue 26)
+def _deep_json(depth: int) -> str:
+    return "[" * depth + "]" * depth
+
+
+def test_a_deeply_nested_camera_json_is_one_line_and_json_with_json(tmp_path, capsys):
+    cam = tmp_path / "camera.json"
+    cam.write_text(_deep_json(100_000))
+    leds = tmp_path / "leds.csv"
+    leds.write_text("led_id,x_m,y_m,z_m,radius_m,frequency_hz\n0,0,0,2,0.05,2000\n")
+    img = tmp_path / "p.png"
+    cv2.imwrite(str(img), np.zeros((8, 8), np.uint8))
+    assert main(["detect", str(img), "--camera", str(cam), "--leds", str(leds)]) == 2
+    assert "nested too deep" in one_line_error(capsys)
+    assert main(["locate", str(img), "--camera", str(cam), "--leds", str(leds), "--json"]) == 2
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
+    assert doc["ok"] is False and doc["status"] == "error" and "nested too deep" in doc["error"]
+    cam.write_text(" " * ((1 << 20) + 1))
+    assert main(["detect", str(img), "--camera", str(cam), "--leds", str(leds)]) == 2
+    assert "too large to be a camera file" in one_line_error(capsys)
+
+
+def test_a_deeply_nested_manifest_is_refused_naming_it(tmp_path, capsys):
+    root = tmp_path / "ds"
+    root.mkdir()
+    (root / "manifest.json").write_text(_deep_json(100_000))
+    assert main(["--quiet", "evaluate", str(root), "--out", str(tmp_path / "r")]) == 2
+    line = one_line_error(capsys)
+    assert "manifest.json" in line and "nested too deep" in line
+
+
+def test_a_full_disk_is_a_user_error_with_one_line():
+    import errno
+    from benchmark.run.cli import user_error
+    msg = user_error(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC)))      # a write names no file
+    assert msg is not None and "disk (or quota) is full" in msg and "\n" not in msg

@@ -197,6 +197,8 @@ def _load_manifest(mpath: Path, if_missing: str, if_unreadable: str) -> dict:
         raise DatasetError(f"{mpath}: missing ({if_missing})") from None
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DatasetError(f"{mpath}: unreadable ({exc}); {if_unreadable}") from None
+    except RecursionError:
+        raise DatasetError(f"{mpath}: unreadable (JSON nested too deep); {if_unreadable}") from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise DatasetError(f"{mpath}: format must be {FORMAT!r}")
     return manifest
@@ -283,6 +285,8 @@ def _read_camera(cpath: Path) -> tuple[Camera, dict]:
         raise DatasetError(f"{cpath}: invalid camera (missing key {exc})") from None
     except (json.JSONDecodeError, TypeError, ValueError, AttributeError) as exc:
         raise DatasetError(f"{cpath}: invalid camera ({exc})") from None
+    except RecursionError:
+        raise DatasetError(f"{cpath}: invalid camera (JSON nested too deep)") from None
 
 
 def _gt_columns(root: Path) -> dict[str, str]:

@@ -172,8 +172,14 @@ def read_camera_json(path: str | Path) -> tuple[Camera, list[str]]:
     return cam, []
 
 
+MAX_CAMERA_BYTES = 1 << 20          # a camera.json is a few hundred bytes; a huge one is no camera file
+
+
 def _json_object(p: Path) -> dict:
     try:
+        if p.stat().st_size > MAX_CAMERA_BYTES:
+            raise DetectError(f"{p}: {p.stat().st_size} bytes, too large to be a camera file "
+                              f"(at most {MAX_CAMERA_BYTES})")
         d = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise DetectError(f"{p}: no such file") from None
@@ -181,6 +187,8 @@ def _json_object(p: Path) -> dict:
         raise DetectError(f"{p}: cannot read: {exc}") from None
     except json.JSONDecodeError as exc:
         raise DetectError(f"{p}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
+    except RecursionError:
+        raise DetectError(f"{p}: JSON nested too deep to be a camera file") from None
     if not isinstance(d, dict):
         raise DetectError(f"{p}: a camera file must be a JSON object")
     return d
