@@ -64,11 +64,9 @@ import numpy as np
 import poselib
 
 from benchmark.core.camera import Camera, world_to_camera
-from benchmark.core.frames import rotvec_to_matrix
+from benchmark.core.frames import ImuPrior, rotvec_to_matrix
 from benchmark.core.records import Estimate, Observation
-from benchmark.core.frames import ImuPrior
 from benchmark.core.seeds import rng
-
 from solvers import _kernels
 
 #: second / first singular value of the centred LED points below which they count as collinear

@@ -26,7 +26,6 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from benchmark.core.records import Estimate, Observation
-
 from solvers import _common as cm
 from solvers.view_angle import best_triple
 

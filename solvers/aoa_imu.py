@@ -23,7 +23,6 @@ import numpy as np
 
 from benchmark.core.frames import rotation_from_imu
 from benchmark.core.records import Estimate, Observation
-
 from solvers import _common as cm
 
 

@@ -29,7 +29,6 @@ import poselib
 
 from benchmark.core.records import Estimate, Observation
 from benchmark.core.seeds import seed_int
-
 from solvers import _common as cm
 from solvers import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
 

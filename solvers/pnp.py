@@ -27,10 +27,8 @@ import cv2
 import numpy as np
 
 from benchmark.core.records import Estimate, Observation
-
 from solvers import _common as cm
 from solvers import view_angle as _va  # noqa: F401  (the 3-LED candidates use it; import at build time)
-
 
 #: how far (out-of-plane singular value over the largest) LEDs may lie off their best plane for IPPE.
 #: A surveyed ceiling is planar only to its survey (a few mm over metres: ~0.003); IPPE then solves

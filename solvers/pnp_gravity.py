@@ -60,10 +60,8 @@ from typing import Callable, ClassVar
 import numpy as np
 
 from benchmark.core.camera import Camera, skew, world_to_camera
-from benchmark.core.frames import rot_z, rotation_from_imu, rotvec_to_matrix
+from benchmark.core.frames import ImuPrior, rot_z, rotation_from_imu, rotvec_to_matrix
 from benchmark.core.records import Estimate, Observation
-from benchmark.core.frames import ImuPrior
-
 from solvers import _common as cm
 from solvers.pnp import PnpSqpnp
 

@@ -53,7 +53,6 @@ import poselib
 
 from benchmark.core.records import Estimate, Observation
 from benchmark.core.seeds import seed_int
-
 from solvers import _common as cm
 from solvers.p3p import P3pLambdaTwist
 

@@ -43,9 +43,8 @@ from typing import ClassVar
 import numpy as np
 from scipy.optimize import least_squares
 
-from benchmark.core.records import Estimate, Observation
 from benchmark.core.photometry import radiant_intensity
-
+from benchmark.core.records import Estimate, Observation
 from solvers import _common as cm
 
 

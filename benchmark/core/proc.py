@@ -52,7 +52,7 @@ def apply_drjit_threads() -> int | None:
     is chosen (the render path does, in ``pipeline.render_pose_frames``)."""
     n = drjit_threads()
     if n:
-        import drjit as dr      # only on the render path (Mitsuba's variant is set by then)
+        import drjit as dr  # only on the render path (Mitsuba's variant is set by then)
         if dr.thread_count() != n:
             dr.set_thread_count(n)
     return n

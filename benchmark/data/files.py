@@ -8,10 +8,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchmark.data.store import StorePath, open_bin
-
-
 from benchmark.core.exceptions import DatasetError
+from benchmark.data.store import StorePath, open_bin
 
 
 def sha256_bytes(data: bytes) -> str:

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-
 @dataclass(frozen=True)
 class ImageFile:
     """``Observation.load_image`` for a frame's image file: decoded at each call, in whichever
@@ -17,8 +16,8 @@ class ImageFile:
     path: str
 
     def __call__(self) -> np.ndarray:
-        from benchmark.sensor import decode
         from benchmark.data.store import is_url, open_bin
+        from benchmark.sensor import decode
 
         if is_url(self.path):       # a file of an object store (benchmark.data.store)
             with open_bin(self.path) as f:

@@ -6,12 +6,6 @@ import hashlib
 from pathlib import Path
 from typing import Any, Sequence
 
-
-
-
-
-
-
 FORMAT = "occbench/dataset-v1"
 
 # The modules whose code decides a dataset's bytes (the evaluator, the report and the solvers do

@@ -20,19 +20,15 @@ import numpy as np
 import pandas as pd
 
 from benchmark.core.camera import Camera
-from benchmark.data import shards
+from benchmark.core.exceptions import DatasetError, SceneError
 from benchmark.core.frames import LedMap
-from benchmark.world.geometry import intensity_profile
-from benchmark.data.images import ImageFile, ShardMember
-from benchmark.scene import Scene, scene_from_dict
-from benchmark.core.exceptions import SceneError
-from benchmark.data.store import StorePath, location, open_bin
-
-
-from benchmark.core.exceptions import DatasetError
+from benchmark.data import shards
 from benchmark.data.files import safe_relpath, sha256_bytes, sha256_file
+from benchmark.data.images import ImageFile, ShardMember
 from benchmark.data.manifest import FORMAT, MANIFEST
-
+from benchmark.data.store import StorePath, location, open_bin
+from benchmark.scene import Scene, scene_from_dict
+from benchmark.world.geometry import intensity_profile
 
 log = logging.getLogger("occbench")
 

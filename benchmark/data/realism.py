@@ -24,17 +24,11 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from benchmark.world.errors import (
-    calibrated_camera,
-    imu_bias,
-    led_normals,
-    placement_offsets,
-    survey_offsets,
-    surveyed_leds)
 from benchmark.core.frames import Pose
+from benchmark.world.errors import (calibrated_camera, imu_bias, led_normals, placement_offsets,
+                                    survey_offsets, surveyed_leds)
 from benchmark.world.geometry import led_map
 from benchmark.world.motion import MOTION_COLUMNS, truth_row
-
 
 
 def _camera_bytes(d: dict) -> str:

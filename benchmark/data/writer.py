@@ -3,6 +3,7 @@ lists every finished file with its sha256, so that a rerun resumes and never mix
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import time
@@ -11,16 +12,11 @@ from typing import Any
 
 import pandas as pd
 
-from benchmark.scene import Scene
-from benchmark.data.store import StorePath, location, state_dir, take_lease
-
-
 from benchmark.core.exceptions import DatasetError
-from benchmark.data.store import atomic_write
 from benchmark.data.files import csv_bytes, safe_relpath, sha256_bytes, sha256_file
 from benchmark.data.manifest import FORMAT, MANIFEST, package_version, producer, producer_change
-
-import logging
+from benchmark.data.store import StorePath, atomic_write, location, state_dir, take_lease
+from benchmark.scene import Scene
 
 log = logging.getLogger("occbench")
 _held_locks: dict[str, int] = {}  # realpath -> fd: this process's dataset locks

@@ -59,22 +59,18 @@ import numpy as np
 from benchmark.core.camera import Camera
 from benchmark.core.exceptions import DetectError
 from benchmark.core.frames import LedMap
-from benchmark.core.records import Detections
 from benchmark.core.photometry import ToneCurve
-from benchmark.detect.background import (
-    background_noise,
-    clip_level,
-    diff_sigma,
-    photo_background,
-    to_gray,
-    use_levels)
-from benchmark.detect.frame import prepare
+from benchmark.core.records import Detections
+from benchmark.detect.background import (background_noise, clip_level, diff_sigma, photo_background, to_gray,
+                                         use_levels)
 from benchmark.detect.diskfit import DiskFit, fit_disk
+from benchmark.detect.frame import prepare
 from benchmark.detect.ids import check_decode_inputs, decoded_ids, frequencies, max_stripe_gap, oracle_ids
-from benchmark.detect.measure import Measured, common_axis, crop_blobs, measure_blobs, prepare_blob, saturation_level
+from benchmark.detect.measure import (Measured, common_axis, crop_blobs, measure_blobs, prepare_blob,
+                                      saturation_level)
 from benchmark.detect.params import DEFAULT_PARAMS, DetectParams
 from benchmark.detect.readers import (DetectInputs, fit_camera, read_camera_json, read_image, read_inputs,
-                      read_leds_csv)
+                                      read_leds_csv)
 from benchmark.detect.segment import Blob, find_blobs, segment
 
 __all__ = ["detect", "detect_reference", "detect_file", "detect_inputs", "detections_frame",

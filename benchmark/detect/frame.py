@@ -4,7 +4,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from benchmark.detect.background import Frame, _photo_levels, _raw_levels, gray_smoothed, raw_saturation, to_gray
+from benchmark.detect.background import (Frame, _photo_levels, _raw_levels, gray_smoothed, raw_saturation,
+                                         to_gray)
 from benchmark.detect.params import DetectParams
 from benchmark.detect.photo_rois import photo_levels
 

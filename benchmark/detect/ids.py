@@ -14,13 +14,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from benchmark.detect.bulbs import decode_bulb, few_periods, glow_crop_box
 from benchmark.core.exceptions import DetectError
 from benchmark.core.frames import LedMap
-from benchmark.world.occ import FrequencyDecode, decode_frequency, decode_ook
-from benchmark.scene import ModOok
 from benchmark.detect.background import Frame
+from benchmark.detect.bulbs import decode_bulb, few_periods, glow_crop_box
 from benchmark.detect.measure import Measured
+from benchmark.scene import ModOok
+from benchmark.world.occ import FrequencyDecode, decode_frequency, decode_ook
 
 
 def frequencies(leds: LedMap | None) -> np.ndarray:

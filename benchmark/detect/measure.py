@@ -28,7 +28,7 @@ import numpy as np
 from benchmark.core.photometry import ToneCurve
 from benchmark.detect.background import Frame, clip_level
 from benchmark.detect.diskfit import (DiskFit, coverage, disk_mask, edge_distance, ellipse_init, filled_hull,
-                      fit_disk, fit_gradient, halo_profile, line_weights, per_line)
+                                      fit_disk, fit_gradient, halo_profile, line_weights, per_line)
 from benchmark.detect.params import DetectParams
 from benchmark.detect.segment import Blob
 

@@ -100,10 +100,10 @@ import pandas as pd
 
 from benchmark.core.camera import Camera
 from benchmark.core.frames import Pose, visible
-from benchmark.world.geometry import led_map
-from benchmark.scene.solids import occluded
-from benchmark.scene import Scene
 from benchmark.core.seeds import rng
+from benchmark.scene import Scene
+from benchmark.scene.solids import occluded
+from benchmark.world.geometry import led_map
 
 #: degrees of freedom, per LED and pose, of plain exposures (a photo pipeline's frames, panels),
 #: pooled over the pose's frames (:func:`control_counts`, :func:`pool_pose`): σ to

@@ -30,8 +30,8 @@ import math
 
 import numpy as np
 
-from benchmark.detect.background import (Frame, PhotoBlocks, diff_sigma, enlarge, map_lower_bounds, opening_matters,
-                         photo_blocks, photo_openings)
+from benchmark.detect.background import (Frame, PhotoBlocks, diff_sigma, enlarge, map_lower_bounds,
+                                         opening_matters, photo_blocks, photo_openings)
 from benchmark.detect.opening import block_extreme, raise_to_opening
 from benchmark.detect.params import DetectParams
 from benchmark.detect.segment import group_rois

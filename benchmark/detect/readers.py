@@ -28,9 +28,9 @@ import numpy as np
 
 from benchmark.core.camera import Camera, scaled_intrinsics
 from benchmark.core.exceptions import DetectError
-from benchmark.data.store import is_url, open_bin
 from benchmark.core.frames import LedMap
 from benchmark.data.images import ImageFile, ShardMember
+from benchmark.data.store import is_url, open_bin
 from benchmark.detect.ids import check_decode_inputs
 
 MAX_IMAGE_PIXELS = 250_000_000     # above any phone sensor's (200 MP) and any rendered frame's

@@ -49,19 +49,19 @@ import contextlib
 import math
 import threading
 import time
-from dataclasses import dataclass, field
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 
 from benchmark.core.camera import Camera
 from benchmark.core.frames import Pose
-from benchmark.world.motion import Readout
-from benchmark.scene import Scene
 from benchmark.core.seeds import seed_int
 from benchmark.render import windows
 from benchmark.render.variant import any_variant, setup_variant
+from benchmark.scene import Scene
+from benchmark.world.motion import Readout
 
 __all__ = ["PoseLayers", "LedLayers", "SparseLayer", "render_pose", "render_naive", "setup_variant", "exr_bytes",
            "read_exr", "channel_groups", "clear_cache", "METHODS", "led_spp_of", "stats",
@@ -122,6 +122,17 @@ class LedLayers(Mapping):
 
     def __getstate__(self):            # (picklable: the cache and its lock are rebuilt)
         return {"_layers": self._layers}
+
+    def nonfinite(self) -> dict[int, int]:
+        """led_id -> the number of non-finite values in its layer (its bounce and direct tiles),
+        for the LEDs that have any; checked without making a sparse layer dense."""
+        out = {}
+        for i, v in self._layers.items():
+            parts = [v.bounce, *(t for _, _, t in v.tiles)] if isinstance(v, SparseLayer) else [v]
+            n = sum(int(np.size(a) - np.count_nonzero(np.isfinite(a))) for a in parts)
+            if n:
+                out[i] = n
+        return out
 
     def __setstate__(self, state):
         self.__init__(state["_layers"])
@@ -222,6 +233,18 @@ class PoseLayers:
     # not in ``ambient``, it is weighted per line by its own waveform (benchmark.sensor.compose)
     lamps: dict = field(default_factory=dict)
 
+    def nonfinite(self) -> dict[str, int]:
+        """Each layer with non-finite radiance (``ambient``, ``lamp k``, ``led i``): how many values."""
+        out = {}
+        for name, a in [("ambient", self.ambient), *((f"lamp {k}", v) for k, v in sorted(self.lamps.items()))]:
+            n = int(np.size(a) - np.count_nonzero(np.isfinite(a)))
+            if n:
+                out[name] = n
+        leds = self.leds.nonfinite() if isinstance(self.leds, LedLayers) else {
+            i: int(np.size(v) - np.count_nonzero(np.isfinite(v))) for i, v in self.leds.items()}
+        out.update({f"led {i}": n for i, n in leds.items() if n})
+        return out
+
     def compose(self, weights: dict[int, float] | None = None, ambient: float = 1.0) -> np.ndarray:
         """``ambient * (ambient_layer + the lamp layers) + sum_i weights[i] * led_layer_i`` (all
         LEDs at 1 by default; a flickering lamp at its mean)."""
@@ -259,6 +282,7 @@ class _Renderer:
     def __init__(self, scene: Scene, camera: Camera):
         self.variant = setup_variant(scene.render.variant)
         import mitsuba as mi
+
         from benchmark.render import builder, integrators, sensor_plugin
         integrators.register()
         self.mi, self.builder, self.sp = mi, builder, sensor_plugin

@@ -27,12 +27,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from benchmark.world.errors import led_axes, led_normals
-from benchmark.core.photometry import shape_radiance
-from benchmark.scene.solids import Box, Cylinder, _rot, primitives
-from benchmark.scene import AmbientFixture, AmbientWindow, Scene
 from benchmark.core.exceptions import SceneError
-from benchmark.core.photometry import led_radiance
+from benchmark.core.photometry import led_radiance, shape_radiance
+from benchmark.scene import AmbientFixture, AmbientWindow, Scene
+from benchmark.scene.solids import Box, Cylinder, _rot, primitives
+from benchmark.world.errors import led_axes, led_normals
 
 CEILING_GAP_M = 1e-4
 WINDOW_GAP_M = 1e-4          # a window stands this far in front of its wall (no z-fighting)

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from benchmark.scene.optics import Optics, Psf
 
 
@@ -78,8 +79,9 @@ def _convolve_sparse(layer, kernel: np.ndarray):
     """A split render's sparse layer through the PSF, kept sparse: the binned bounce light
     convolved at its own resolution (the kernel resampled to it: bounce light is smooth), each
     direct-image window convolved on its own, grown by the kernel's reach (clipped to the frame)."""
-    from benchmark.render import SparseLayer
     import cv2
+
+    from benchmark.render import SparseLayer
 
     H, W = layer.shape
     f = layer.f

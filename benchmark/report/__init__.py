@@ -26,8 +26,8 @@ them), :mod:`.markdown` (``summary.md``, ``LEADERBOARD.md``), :mod:`.html` (``in
 """
 from __future__ import annotations
 
-from benchmark.report.format import fmt_mm, fmt_num, fmt_pct, fmt_sig, md_table
 from benchmark.core.names import safe_name
+from benchmark.report.format import fmt_mm, fmt_num, fmt_pct, fmt_sig, md_table
 from benchmark.report.html import write_index_html
 from benchmark.report.literature import LITERATURE_NOTE, REPORTED_LITERATURE
 from benchmark.report.markdown import write_leaderboard

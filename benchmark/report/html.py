@@ -13,12 +13,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from benchmark.data.store import atomic_write
 from benchmark.core.names import safe_name
+from benchmark.data.store import atomic_write
 from benchmark.report.format import sort_key
 from benchmark.report.literature import LITERATURE_NOTE, REPORTED_LITERATURE
 from benchmark.report.plots import CDF_PNG, PE_MAP_PREFIX, RMSE_PNG
-from benchmark.report.table import PAGE_KEYS, RANKING_NOTE, Column, SceneResults, columns, leaderboard_rows, meta_hash, meta_version
+from benchmark.report.table import (PAGE_KEYS, RANKING_NOTE, Column, SceneResults, columns, leaderboard_rows,
+                                    meta_hash, meta_version)
 
 _esc = html.escape
 

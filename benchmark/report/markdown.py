@@ -11,8 +11,9 @@ from benchmark.data.store import atomic_write
 from benchmark.report.format import MISSING, fmt_mm, fmt_pct, is_num, md_table
 from benchmark.report.literature import LITERATURE_NOTE, REPORTED_LITERATURE
 from benchmark.report.plots import Plot
-from benchmark.report.table import (COLUMNS, LEADERBOARD_KEYS, RANKING_NOTE, SUBSET_KEYS, SUMMARY_METRICS, Column,
-                    SceneResults, columns, leaderboard_rows, meta_extras, meta_hash, meta_version)
+from benchmark.report.table import (COLUMNS, LEADERBOARD_KEYS, RANKING_NOTE, SUBSET_KEYS, SUMMARY_METRICS,
+                                    Column, SceneResults, columns, leaderboard_rows, meta_extras, meta_hash,
+                                    meta_version)
 
 _SUMMARY_NOTE = (
     "RMSE_x/y/z = sqrt(mean((x̂ − x)²)) per axis (the study's eq. 2), RMSE_3D = sqrt(mean(PE²)) "

@@ -25,9 +25,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from benchmark.core import proc  # noqa: E402
-from benchmark.score import metrics as evaluate
-from benchmark.data.store import atomic_write  # noqa: E402
 from benchmark.core.names import safe_name  # noqa: E402
+from benchmark.data.store import atomic_write  # noqa: E402
+from benchmark.score import metrics as evaluate
 
 RMSE_PNG = "rmse_vs_leds.png"
 CDF_PNG = "pe_cdf.png"

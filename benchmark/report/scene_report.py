@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchmark.score import metrics as evaluate
 from benchmark.data.store import atomic_write
 from benchmark.report.format import csv_text
 from benchmark.report.markdown import summary_md
 from benchmark.report.plots import draw_plots, scene_plots
+from benchmark.score import metrics as evaluate
 
 PER_FRAME_ORDER = ("solver", "frame_id", "pose_id", "led_count", "captured_leds", "ok", "failed",
                    "failure", "reason", "x_m", "y_m", "z_m", "true_x_m", "true_y_m", "true_z_m",

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from benchmark.score import metrics as evaluate
 from benchmark.report.format import MISSING, fmt_int, fmt_mm, fmt_num, fmt_pct, fmt_sig, short_hash
+from benchmark.score import metrics as evaluate
 
 SceneResults = Sequence[tuple[str, pd.DataFrame, Mapping[str, Any]]]
 """``(scene_name, metrics_df, meta)`` per scene: ``metrics_df`` by ``('solver', 'led_count')``,

@@ -77,9 +77,9 @@ def derive_dataset(base: Path, scene: Scene, out: Path) -> Path:
     ``base``'s images (verified) and centroid-noise table hard-linked, every other file written
     from ``scene``.  (The table is a function of the radiance and the true world, which the
     solver-side sources leave as they are.)"""
-    from benchmark.detect.noise_table import TABLE as NOISE_TABLE
-    from benchmark.data.writer import DatasetWriter
     from benchmark.data.reader import open_dataset
+    from benchmark.data.writer import DatasetWriter
+    from benchmark.detect.noise_table import TABLE as NOISE_TABLE
     from benchmark.run.plan import plan
     from benchmark.run.rendering import write_tables
 
@@ -157,8 +157,8 @@ def run_budget(scene: Scene, out: str | Path, *, solvers: Sequence[str] | None =
                     {"source": source, "images": how, "dataset_s": round(t1 - t0, 3),
                      "evaluate_s": round(t2 - t1, 3)})
     table = pd.concat(tables, ignore_index=True)
-    from benchmark.data.store import atomic_write
     from benchmark.data.files import csv_bytes
+    from benchmark.data.store import atomic_write
     atomic_write(out / "budget.csv", csv_bytes(table))
     atomic_write(out / "cost.csv", csv_bytes(pd.DataFrame(cost)))
     plot_budget(table, scene.name, out / "budget.png")

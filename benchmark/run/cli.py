@@ -240,8 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _scene(args):
-    from benchmark.scene import load_scene, scene_from_dict
     from benchmark.data.store import location
+    from benchmark.scene import load_scene, scene_from_dict
 
     src = location(args.scene)
     if src.is_dir() and (src / "manifest.json").exists():   # a dataset: resume / repair it

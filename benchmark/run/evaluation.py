@@ -12,22 +12,19 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from benchmark.solve.registry import available_solvers
-
-from benchmark.score import estimates as est_table
-from benchmark.solve import harness
-from benchmark.run import outdir
-from benchmark.score import metrics as scoring
-from benchmark.data.reader import Dataset, open_dataset
-from benchmark.data.store import atomic_write
-from benchmark.data.files import sha256_file
 from benchmark.core.exceptions import UsageError
 from benchmark.core.records import Observation
-from benchmark.scene import Scene
-from benchmark.data.store import StorePath, location
+from benchmark.data.files import sha256_file
+from benchmark.data.reader import Dataset, open_dataset
+from benchmark.data.store import StorePath, atomic_write, location
+from benchmark.run import outdir
 from benchmark.run.observe import MODES, _opened, detect_frames, frame_observations, observation_detections
 from benchmark.run.rendering import render_dataset
-
+from benchmark.scene import Scene
+from benchmark.score import estimates as est_table
+from benchmark.score import metrics as scoring
+from benchmark.solve import harness
+from benchmark.solve.registry import available_solvers
 
 # The imports left inside functions are the heavy ones, made only where they are first needed, so
 # that `occbench --help`, `import benchmark` and a validation error answer at once: Mitsuba

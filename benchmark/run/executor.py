@@ -20,9 +20,8 @@ from urllib.parse import urlsplit
 from tqdm import tqdm
 
 from benchmark.core.exceptions import UsageError
-from benchmark.core.proc import DRJIT_THREADS_ENV, cores
-
 from benchmark.core.lifetime import die_with_parent
+from benchmark.core.proc import DRJIT_THREADS_ENV, cores
 
 EXECUTORS = ("local", "dask")
 IN_FLIGHT_PER_WORKER = 4       # tasks submitted ahead per worker slot

@@ -9,18 +9,16 @@ from __future__ import annotations
 
 import json
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import pandas as pd
-
-from dataclasses import dataclass
-
 import yaml
 
-from benchmark.data.store import atomic_write
 from benchmark.core.exceptions import SceneError, UsageError
+from benchmark.data.store import atomic_write
 from benchmark.run.evaluation import run
 from benchmark.scene import SCENES_DIR, load_scene
 
@@ -97,7 +95,7 @@ CHECK_IGNORED = frozenset({"median_time_ms", "mean_time_ms", "time_ms"})
 def leaderboard(results: str | Path = "results", data: str | Path = "data",
                 scenes: Sequence[str] | None = None, *, render: bool = True, progress: bool = True) -> Path:
     """Regenerate results/<scene>/ for each scene (rendering what is missing) and the leaderboards."""
-    from benchmark import report        # Matplotlib: only when a leaderboard is written
+    from benchmark import report  # Matplotlib: only when a leaderboard is written
 
     results, data = Path(results), Path(data)
     names = list(scenes) if scenes else list(LEADERBOARD_SCENES)

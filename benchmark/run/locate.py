@@ -45,10 +45,9 @@ import numpy as np
 
 from benchmark.core.camera import Camera
 from benchmark.core.exceptions import DetectError, FixRefused, SolverError, UsageError
-from benchmark.core.frames import LedMap, quat_from_matrix
+from benchmark.core.frames import ImuPrior, LedMap, quat_from_matrix
 from benchmark.core.records import Detections, Estimate, Observation
 from benchmark.run.plausibility import BELOW_MARGIN_M, centroid_sigmas, check_fix
-from benchmark.core.frames import ImuPrior
 
 DEFAULT_SOLVER = "p3p_lambdatwist"
 MIRROR_RATIO = 10.0      # the mirrored map fits this many times better (RMS px): it is the map's
@@ -159,9 +158,8 @@ def locate(inputs, solver: str = DEFAULT_SOLVER, imu: ImuPrior | None = None,
     ``led_map`` name the files in errors), refused (:class:`~benchmark.core.exceptions.FixRefused`)
     where it fails a test of :mod:`benchmark.run.plausibility` (``margin_m``: how far below its LEDs
     the camera must be; ``centroid_sigma_px``: each centroid's 1σ, instead of the estimate)."""
-    from benchmark.solve.registry import make_solver
-
     from benchmark.detect import detect
+    from benchmark.solve.registry import make_solver
 
     slv = make_solver(solver)
     name = str(getattr(slv, "name", solver))

@@ -12,17 +12,15 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-
-from benchmark.data.reader import Dataset, open_dataset
 from benchmark.core.exceptions import DatasetError, DetectError, UsageError
-from benchmark.core.lifetime import die_with_parent
-from benchmark.core.proc import cores
-from benchmark.core.photometry import ToneCurve
-from benchmark.core.records import Detections, Observation
 from benchmark.core.frames import ImuPrior
-from benchmark.scene import Scene
+from benchmark.core.lifetime import die_with_parent
+from benchmark.core.photometry import ToneCurve
+from benchmark.core.proc import cores
+from benchmark.core.records import Detections, Observation
+from benchmark.data.reader import Dataset, open_dataset
 from benchmark.detect.params import detect_params
-
+from benchmark.scene import Scene
 
 # ------------------------------------------------------------------------------- detection
 MODES = ("oracle", "decoded")      # LED ids from the ground truth, or decoded from the light

@@ -9,18 +9,15 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-
-from benchmark.world import geometry
-from benchmark.world import mirrors
 from benchmark.core.camera import Camera
-from benchmark.data.reader import OPTIONAL_TABLES
 from benchmark.core.frames import Pose, visible
-from benchmark.world.geometry import led_map
-from benchmark.scene.solids import occluded
-from benchmark.scene import Scene
+from benchmark.data.reader import OPTIONAL_TABLES
 from benchmark.data.shards import shard_name, shard_of
+from benchmark.scene import Scene
+from benchmark.scene.solids import occluded
 from benchmark.sensor import photometric_calibration
-
+from benchmark.world import geometry, mirrors
+from benchmark.world.geometry import led_map
 
 MIRROR_TRUTH = tuple(OPTIONAL_TABLES["truth/mirror_images.csv"])   # its columns, in order
 

@@ -2,27 +2,27 @@
 sensor, and written into the dataset (locally, by a process pool or by Dask workers; resumable)."""
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
 
-
-from benchmark.data.writer import DatasetWriter
 from benchmark.core.exceptions import UsageError
-from benchmark.run.executor import check_scheduler, run_tasks
 from benchmark.core.frames import Pose
 from benchmark.core.proc import apply_drjit_threads, cores, tune_malloc
-from benchmark.scene import Scene
 from benchmark.core.seeds import rng
 from benchmark.data.shards import frame_json, pack, split
 from benchmark.data.store import StorePath, location, run_and_put
+from benchmark.data.writer import DatasetWriter
+from benchmark.run.executor import check_scheduler, run_tasks
+from benchmark.run.plan import (FramePlan, camera_json, frame_inputs, plan, scene_camera, sparse_poses,
+                                truth_tables)
+from benchmark.scene import Scene
 from benchmark.sensor import Sensor, compose, encode
-from benchmark.run.plan import FramePlan, camera_json, frame_inputs, plan, scene_camera, sparse_poses, truth_tables
-
-import logging
 
 log = logging.getLogger("occbench")
 
@@ -56,20 +56,31 @@ class StageTimes:
 render_times = StageTimes()
 
 
+def _finite(layers, pose: Pose, stage: str):
+    """``layers``, or a RuntimeError (a bug of ours: exit 1) naming the pose, the stage and the
+    layers with non-finite radiance: no image is ever made of them."""
+    bad = layers.nonfinite()
+    if bad:
+        which = ", ".join(f"{k} ({n} values)" for k, n in list(bad.items())[:4])
+        raise RuntimeError(f"pose {pose.pose_id} (C = {np.round(pose.C, 4).tolist()}): non-finite radiance "
+                           f"after the {stage} stage in {which}")
+    return layers
+
+
 def render_pose_frames(scene: Scene, pose: Pose, frames: Sequence[FramePlan],
                        keep_layers: bool = False, measure: bool = True) -> dict[str, bytes]:
     """One task: render a pose's layers, compose and expose each of its frames, and measure
     their blobs' centroid noise (:mod:`.centroid_noise`). Returns files."""
     from benchmark.detect import noise_table as centroid_noise
-    from benchmark.render.optics import apply_to_layers
     from benchmark.render import exr_bytes, render_pose, setup_variant
+    from benchmark.render.optics import apply_to_layers
 
     setup_variant(scene.render.variant)
     apply_drjit_threads()        # this worker's share of the cores (OCCBENCH_DRJIT_THREADS)
     tune_malloc()
     cam = scene_camera(scene)
-    layers = render_pose(scene, cam, pose)
-    layers = apply_to_layers(layers, scene.camera.optics, scene.render.scale)   # the lens's PSF
+    layers = _finite(render_pose(scene, cam, pose), pose, "render")
+    layers = _finite(apply_to_layers(layers, scene.camera.optics, scene.render.scale), pose, "optics")
     sensor = Sensor.from_spec(scene.camera, scene.render.scale)
     sensor.electron_map, sensor.dsnu_map                 # the fixed maps, once, before the threads
 

@@ -18,16 +18,17 @@ from __future__ import annotations
 from benchmark.scene.family import RANDOM_KEYS, resolve_family
 from benchmark.scene.layouts import DART_TRIES
 from benchmark.scene.limits import (MAX_FLUX_LM, MAX_LEDS, MAX_PIXELS, MAX_POSES, MIN_CLEARANCE_M,
-                     MIN_LED_RADIUS_M, ROOM_SIDE_M)
+                                    MIN_LED_RADIUS_M, ROOM_SIDE_M)
 from benchmark.scene.loader import (CAMERAS_DIR, MAX_FILE_BYTES, MAX_VALUES, SCENES_DIR, _read_yaml,
-                     camera_preset, format_validation_error, load_scene, resolve_camera,
-                     scene_from_dict)
+                                    camera_preset, format_validation_error, load_scene, resolve_camera,
+                                    scene_from_dict)
 from benchmark.scene.schema import (SCHEMA, Ambient, AmbientFixture, AmbientNone, AmbientWindow, Board,
-                     CameraSpec, DiskShape, Distortion, Furniture, GridLayout, GridPoses, HexLayout, Imu, Layout,
-                     Leds, ListLayout, Material, Materials, ModFrequency, ModNone, ModOok, Modulation,
-                     Orientation, Person, Poses, RandomLayout, RandomPoses, Range, Render, Room,
-                     Scene, SensorSpec, Shelf, Strict, Table, Texture, TiltDistribution,
-                     RectangleShape, LinearShape, RingShape, Shape, Diffuser)
+                                    CameraSpec, Diffuser, DiskShape, Distortion, Furniture, GridLayout,
+                                    GridPoses, HexLayout, Imu, Layout, Leds, LinearShape, ListLayout,
+                                    Material, Materials, ModFrequency, ModNone, ModOok, Modulation,
+                                    Orientation, Person, Poses, RandomLayout, RandomPoses, Range,
+                                    RectangleShape, Render, RingShape, Room, Scene, SensorSpec, Shape, Shelf,
+                                    Strict, Table, Texture, TiltDistribution)
 
 __all__ = [
     "RANDOM_KEYS",

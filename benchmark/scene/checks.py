@@ -14,10 +14,9 @@ from typing import Callable
 import numpy as np
 
 from benchmark.core.camera import Camera
-from benchmark.scene.solids import footprint
 from benchmark.scene.layouts import min_distance
 from benchmark.scene.limits import MAX_POSES, MIN_CLEARANCE_M
-
+from benchmark.scene.solids import footprint
 
 
 def _led_xy(scene) -> np.ndarray:

@@ -6,7 +6,6 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
-
 _PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 

@@ -12,10 +12,10 @@ from typing import Annotated, ClassVar, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_serializer, model_validator
 
-from benchmark.scene.optics import Optics
 from benchmark.scene.checks import check_scene
 from benchmark.scene.layouts import positions_xy
 from benchmark.scene.limits import MAX_FLUX_LM, MAX_LEDS, MAX_PIXELS, MAX_POSES, MIN_LED_RADIUS_M, ROOM_SIDE_M
+from benchmark.scene.optics import Optics
 
 SCHEMA = "occbench/scene-v1"
 

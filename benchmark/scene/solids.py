@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 RIM_RAYS = 8            # rays to points on an LED's rim (plus one to its centre)
 EPS = 1e-9
 

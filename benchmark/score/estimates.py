@@ -16,9 +16,9 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from benchmark.data.reader import read_csv_text
 from benchmark.core.exceptions import DatasetError
 from benchmark.core.frames import quat_from_matrix
+from benchmark.data.reader import read_csv_text
 
 #: the header of an external solver's estimates CSV, in this order
 ESTIMATE_COLUMNS = ["frame_id", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz", "time_ms"]

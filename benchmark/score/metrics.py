@@ -228,17 +228,9 @@ def metrics(scored: pd.DataFrame, by: Sequence[str] | str = ("solver", "led_coun
 
 # ------------------------------------------------------------------------------ Cramér–Rao bound
 # The bound lives in benchmark.score.bound; these names stay importable from here.
-from benchmark.score.bound import (
-    GROSS_OUTLIER_MIN_PX,
-    GROSS_OUTLIER_SIGMAS,
-    aggregate_crlb,
-    centroid_residuals,
-    centroid_sigma,
-    centroid_sigma_by,
-    crlb_position_cov,
-    crlb_rmse_3d,
-    fisher_information,
-    frame_crlb)
+from benchmark.score.bound import (GROSS_OUTLIER_MIN_PX, GROSS_OUTLIER_SIGMAS, aggregate_crlb,
+                                   centroid_residuals, centroid_sigma, centroid_sigma_by, crlb_position_cov,
+                                   crlb_rmse_3d, fisher_information, frame_crlb)
 
 
 def cut_leds(detections: pd.DataFrame, frame_ids) -> pd.DataFrame:

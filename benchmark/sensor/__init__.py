@@ -41,13 +41,13 @@ from typing import Any, Iterable, Mapping
 import cv2
 import numpy as np
 
-from benchmark.sensor import kernel as sensor_kernel
 from benchmark.core.camera import Camera
 from benchmark.core.exceptions import DetectError
-from benchmark.world.occ import Constant, lamp_waveform, led_waveforms, line_weights
 from benchmark.core.photometry import PHOTON_ENERGY_J
-from benchmark.scene import CameraSpec, SensorSpec
 from benchmark.core.seeds import rng as scene_rng
+from benchmark.scene import CameraSpec, SensorSpec
+from benchmark.sensor import kernel as sensor_kernel
+from benchmark.world.occ import Constant, lamp_waveform, led_waveforms, line_weights
 
 BLOOM_SHARE = 0.25      # of a saturated pixel's excess, to each neighbour per step (chosen)
 BLOOM_STEPS = 24

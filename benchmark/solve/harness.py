@@ -65,11 +65,11 @@ import numpy as np
 
 from benchmark.core.exceptions import SolverError
 from benchmark.core.lifetime import die_with_parent
-from benchmark.core.proc import cores
 from benchmark.core.names import safe_name
+from benchmark.core.proc import cores
 from benchmark.core.records import Observation
-from benchmark.solve.registry import (BUILTINS, load_solver, make_solver, run_spec, solver_options, spec_label,
-                                      split_spec)
+from benchmark.solve.registry import (BUILTINS, load_solver, make_solver, run_spec, solver_options,
+                                      spec_label, split_spec)
 
 log = logging.getLogger("occbench.harness")
 

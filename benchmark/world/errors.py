@@ -22,8 +22,8 @@ import numpy as np
 
 from benchmark.core.camera import Camera
 from benchmark.core.frames import LedMap, rotvec_to_matrix
-from benchmark.scene import Scene
 from benchmark.core.seeds import rng
+from benchmark.scene import Scene
 
 MAGNETIC_FEATURES = 64      # random Fourier features of the magnetic field (its covariance is exact
                             # in expectation; 64 make one building's field smooth and near-Gaussian)

@@ -2,13 +2,12 @@
 and each frame's simulated IMU reading, every draw seeded from the scene seed and the item's ids."""
 from __future__ import annotations
 
-
 import numpy as np
 
 from benchmark.core.camera import Camera
-from benchmark.scene import GridPoses, Range, Scene
-from benchmark.core.seeds import rng
 from benchmark.core.frames import ImuPrior, LedMap, Pose, imu_from_rotation, phone_rotation, rotvec_to_matrix
+from benchmark.core.seeds import rng
+from benchmark.scene import GridPoses, Range, Scene
 
 
 # ------------------------------------------------------------------------------------ the scene

@@ -39,8 +39,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from benchmark.scene import ModFrequency, ModNone, ModOok
 from benchmark.core.seeds import rng as scene_rng
+from benchmark.scene import ModFrequency, ModNone, ModOok
 
 HEADER = np.array([1, 1, 1, 0, 0, 0], dtype=np.int8)
 
