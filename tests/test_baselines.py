@@ -283,7 +283,8 @@ def test_fewer_leds_than_the_minimum_fail_with_a_reason(name):
 
 def test_bad_options_are_one_line_solver_errors():
     for spec in ("pnp_gravity:pixel_sigma_px=0", "pnp_gravity:min_sigma_deg=-1", "pnp_robust:threshold_px=0"):
-        with pytest.raises(SolverError, match="must be positive"):
+        # zero: the solver's own check; below zero: already the registry's declared range
+        with pytest.raises(SolverError, match="must be positive|is outside its range"):
             make_solver(spec)
 
 
