@@ -592,3 +592,99 @@ def test_the_bound_leaves_cut_blobs_out_where_every_solver_does():
     assert got[got.frame_id == 0].led_id.tolist() == [0, 1, 2, 3]
     assert got[got.frame_id == 1].led_id.tolist() == [0, 1, 2, 3]
     assert whole_where_enough(det.drop(columns="truncated")).led_id.tolist() == [0, 1, 2, 3, 4, 0, 1, 2, 3]
+
+
+# ------------------------------------------------- never singular as written, never trusted blind
+def _written(rows_):
+    """Rows as the table holds them: through the writer's bytes and back, positive definite."""
+    import io
+    df = pd.read_csv(io.BytesIO(cn.part_bytes(rows_)))
+    S = bound.covariances(df.sigma_u_px, df.sigma_v_px, df.rho)
+    assert (df.sigma_u_px > 0).all() and (df.rho.abs() < 1).all() and np.linalg.eigvalsh(S).min() > 0
+    return df
+
+
+def test_perfectly_correlated_exposures_give_a_positive_definite_covariance():
+    """u and v moving together in every exposure (v = 2u + c), or not at all: the sample
+    covariance is singular; the row keeps the sample σ's and takes |ρ| = ν/(ν + 1) (ν = K − 1),
+    σ at least MIN_SIGMA_PX, and passes the strict reader."""
+    g = np.random.default_rng(7)
+    u = g.normal(0.0, 0.05, 8)
+    xy = np.stack([100 + u, 50 - 2 * u], axis=1)
+    s = cn.blob_stats(xy, (100.0, 50.0))
+    assert s["sigma_u_px"] == pytest.approx(np.std(u, ddof=1), rel=1e-12)
+    assert s["sigma_v_px"] == pytest.approx(2 * np.std(u, ddof=1), rel=1e-12)
+    assert s["rho"] == -7 / 8                                     # the sample's is -1
+    still = cn.blob_stats(np.tile([100.2, 50.1], (8, 1)), (100.0, 50.0))
+    assert still["sigma_u_px"] == still["sigma_v_px"] == cn.MIN_SIGMA_PX and still["rho"] == 0.0
+    raw = cn.blob_stats(xy, (100.0, 50.0), pooled=True)             # (a photo's frame, pooled next)
+    assert raw["rho"] == pytest.approx(-1.0, abs=1e-12)
+    pooled = cn.pool_pose([dict(frame_id=f, led_id=3, **raw) for f in (0, 1)])
+    assert pooled[0]["rho"] == pytest.approx(-14 / 15) and pooled[0]["sigma_u_px"] == pytest.approx(s["sigma_u_px"])
+    for r in (s, still, pooled[0]):
+        S = bound.covariances(r["sigma_u_px"], r["sigma_v_px"], r["rho"])
+        assert np.linalg.eigvalsh(S).min() > 0
+    df = _written([{**r, "frame_id": 0, "led_id": i} for i, r in enumerate((s, still, pooled[0]))])
+    assert (df.rho.abs() < 1).all()
+
+
+def test_the_control_variate_where_the_model_is_no_model():
+    """The model's prediction scatters 4 times as far as the detector's centroid along v (a dim,
+    striped blob: the case that wrote ρ = -1 and σ_v = 0.011 px where the exposures scatter by
+    1.5 px): cov_lin + Δ is indefinite, and the row is the exposures' own covariance and mean;
+    where the detector follows its model (Δ small), the control variate as before."""
+    g = np.random.default_rng(11)
+    K = 8
+    cov_lin = np.array([[0.016, 0.18], [0.18, 12.4]])
+    z = g.standard_normal((K, 2))
+    z = (z - z.mean(0)) @ np.linalg.inv(np.linalg.cholesky(np.cov(z.T)).T)      # sample cov = I
+    pred = z @ np.linalg.cholesky(1.5 * cov_lin).T        # 8 draws that scatter 1.5 times as far
+    xy = np.array([71.7, 72.6]) + pred * [1.0, 0.25] + g.normal(0, [0.01, 0.3], (K, 2))
+    st = cn.control_stats(cov_lin, np.array([71.7, 72.6]), xy, pred, (71.75, 72.84))
+    S = np.cov(xy.T)
+    assert np.linalg.eigvalsh(cov_lin + S - np.cov(pred.T)).min() < 0     # (clipped: it was singular)
+    assert st["sigma_u_px"] == pytest.approx(math.sqrt(S[0, 0]), rel=1e-12)
+    assert st["sigma_v_px"] == pytest.approx(math.sqrt(S[1, 1]), rel=1e-12)
+    assert st["rho"] == pytest.approx(S[0, 1] / math.sqrt(S[0, 0] * S[1, 1]), rel=1e-12)
+    assert st["bias_v_px"] == pytest.approx(xy[:, 1].mean() - 72.84, rel=1e-12)
+    follows = cn.control_stats(cov_lin, np.array([71.7, 72.6]), 71.7 + pred + 1e-3 * g.normal(size=(K, 2)),
+                               pred, (71.75, 72.84))
+    assert follows["sigma_v_px"] == pytest.approx(math.sqrt(cov_lin[1, 1]), rel=0.01)
+    assert not cn.model_in_range(cov_lin[None])[0] and cn.model_in_range(1e-4 * np.eye(2)[None])[0]
+    assert cn.model_in_range(np.full((1, 2, 2), np.nan))[0]        # (its NaN row comes later)
+    _written([dict(frame_id=0, led_id=0, **st), dict(frame_id=0, led_id=1, **follows)])
+
+
+def test_a_blob_outside_the_models_range_is_measured_by_plain_exposures():
+    """ci-small at 1/4 scale, pose 3's 9-LED frame: LED 7 is dim and striped, and its first-order
+    model gives σ_v 3.5 px where the detector's centroid scatters by 1.5 px (200 exposures).  The
+    control variate wrote ρ = -1 and σ_v = 0.011 px for it; now the blob is measured by
+    :data:`PLAIN_DOF` + 1 plain exposures of its frame: σ within 3 standard errors (1/sqrt(2·48)
+    each) of the 200 exposures' (measured 0.76 and 0.93 of them), |ρ| < 1; the frame's other
+    blobs as before, by the control variate."""
+    from benchmark.render import render_pose, setup_variant
+    from benchmark.render.optics import apply_to_layers
+    d = load_scene("scenes/ci-small.yaml").to_dict()
+    d["render"] = {**d["render"], "scale": 0.25, "spp": 4}
+    scene = scene_from_dict(d, "ci-small at 1/4")
+    setup_variant(scene.render.variant)
+    frames = [f for f in P.plan(scene) if f.pose.pose_id == 3]
+    layers = apply_to_layers(render_pose(scene, P.scene_camera(scene), frames[0].pose),
+                             scene.camera.optics, scene.render.scale)
+    sensor = Sensor.from_spec(scene.camera, scene.render.scale)
+    fr = frames[1]
+    rad, img, _ = expose_frame(scene, sensor, layers, fr)
+    fn = cn.FrameNoise(scene, sensor, fr.pose, fr.active, img)
+    j = fn.ids.index(7)
+    assert np.sqrt(fn.linear(rad)[0][j, 1, 1]) > 3.0 > cn.LINEAR_MAX_SIGMA_PX
+    rows_ = render_default(cn.measure_frame, scene, sensor, fr, rad, img, b"", pose_frames=frames)
+    assert [r_["led_id"] for r_ in rows_ if "_cv" not in r_] == [7]
+    row = cn.pose_rows(rows_)[fr.active.index(7)]
+    plain = np.array([fn.centroids(fn.exposure(rad, rng(scene.seed, "plain-check", fr.frame_id, k)), [j])[j]
+                      for k in range(200)])
+    want = np.sqrt(np.diag(np.cov(plain.T)))
+    got = np.array([row["sigma_u_px"], row["sigma_v_px"]])
+    print(f"σ {np.round(got, 3)} against 200 exposures' {np.round(want, 3)}, ρ {row['rho']:.2f}")
+    assert want[1] > 1.0 and row["n_exposures"] == cn.PLAIN_DOF + 1 and abs(row["rho"]) < 1
+    assert np.all(np.abs(got / want - 1) < 3 / math.sqrt(2 * cn.PLAIN_DOF))
+    _written(cn.pose_rows(rows_))

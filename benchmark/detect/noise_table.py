@@ -81,6 +81,37 @@ dataset's manifest records it in ``meta.centroid_noise``, with a hash of this co
 its own product, so that a dataset rendered before it existed, or by other code of it, is
 completed by a rerun of ``occbench render`` without its images being rendered afresh).
 
+Never singular
+--------------
+The bound inverts each blob's covariance, so a singular one (ρ = ±1, or σ = 0) claims a blob
+known exactly along some direction: a bound too small to beat, a confident wrong answer.  The
+table used to hold such rows (ci-small at ¼ scale: pose 3's 9-LED frame, LED 7, ρ = −1 and
+σ_v 0.011 px for a blob whose centroid scatters by 1.5 px over 200 exposures).  The cause was
+the control variate outside its model's range: that dim, striped blob's first-order model gave
+σ_v 3.5 px, more than twice what the detector does, and with the LED's 8 exposures the sampling
+error of Δ = cov(centroids) − cov(predictions), of the size of cov(predictions), left
+``cov_lin + Δ`` indefinite; its negative eigenvalue clipped to zero, it came out singular.  Now:
+
+- a blob whose model's σ reaches :data:`LINEAR_MAX_SIGMA_PX` (half a pixel) on an axis in its
+  frame, where exposures move pixels across the threshold, is not linearised: it gets
+  :data:`PLAIN_DOF` + 1 plain exposures of that frame (σ to 10 %), its row their statistics
+  (:func:`model_in_range`; on that LED 0.76 and 0.93 of the 200 exposures' σ's, ρ 0.20 against
+  0.34; two blobs of ci-small at ¼ scale, none at full scale nor in paper-sim's pose 0, whose
+  largest model σ is 0.012 px);
+- where the pooled control variate still leaves some frame's ``cov_lin + Δ`` under half its model
+  in some direction (:func:`_model_explains`), the same exposures' plain covariance, pooled over
+  the pose, replaces it (:func:`_plain_pool`; 3 of the 50 other rows of ci-small at ¼ scale, none
+  at full scale nor in paper-sim's pose 0: their rows are unchanged);
+- every covariance is written positive definite (:func:`covariance_stats`): σ at least
+  :data:`MIN_SIGMA_PX`, and |ρ| at most ν/(ν + 1) for an estimate of ν degrees of freedom
+  (exposures that moved u and v together in every one, for instance): the correlation those
+  exposures would give pooled with one more of the same σ's and uncorrelated axes.  The σ's are
+  kept, so the covariance grows nowhere along an axis, and its off-diagonal moves by at most
+  |c|/(ν + 1), less than its own sampling error σ_u σ_v √((1 + ρ²)/ν): no more than the data
+  leave open.  No row of ci-small's, paper-sim's, paper-exp's, paper-exp-realistic's or
+  office-panels' tables as rendered before is beyond that cap (the largest |ρ|, 0.90 in
+  office-panels, has at least 48 degrees of freedom: a cap of 48/49).
+
 Each LED's row has its centroid covariance (``sigma_u_px, sigma_v_px, rho``), its bias, the mean
 centroid minus the projected centre of ``truth/led_pixels.csv`` (``bias_u_px, bias_v_px``), and
 the exposures in which it was detected (``n_exposures``).  LEDs switched on but not visible, or
@@ -120,6 +151,13 @@ CONTROL_MIN = 3
 ENV = "OCCBENCH_CENTROID_EXPOSURES"
 #: a blob detected in fewer of the exposures than this fraction has no statistics (NaN)
 MIN_DETECTED = 0.5
+#: the first-order model's σ (px, its larger axis) from which a frame's blob is measured by plain
+#: exposures instead (:func:`model_in_range`): a shift of half a pixel in a typical exposure
+#: moves pixels across the threshold, outside the range of the detector's derivative
+LINEAR_MAX_SIGMA_PX = 0.5
+#: the least σ written (px): a blob that every exposure put on the same spot (one wholly
+#: clipped, say) has a noise below the centroid's resolution, not none
+MIN_SIGMA_PX = 1e-6
 #: window margin around the LED's projected disk: px, and a fraction of its radius
 MARGIN_PX, MARGIN_REL = 8, 0.5
 TABLE = "truth/centroid_noise.csv"
@@ -340,7 +378,9 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
     the image as a reader decodes it).  ``exposures``: that many exposures of every LED (default
     :func:`exposure_count`; else, where :func:`linearised`, :func:`control_counts` over
     ``pose_frames``, the frames of its pose (default: this one alone), beside the first-order
-    model; else plain exposures alone, :data:`PLAIN_DOF` degrees of freedom per LED and pose)."""
+    model; else plain exposures alone, :data:`PLAIN_DOF` degrees of freedom per LED and pose).
+    A blob outside its first-order model's range (:func:`model_in_range`) gets plain exposures
+    of this frame instead, :data:`PLAIN_DOF` + 1 (or ``exposures``), and its row is theirs."""
     from benchmark.detect.params import detect_params
     from benchmark.sensor import decode
     linear = linearised(scene.camera.sensor, detect_params(scene))
@@ -353,8 +393,11 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
         counts = np.array([per[i] for i in fn.ids], dtype=int)
     else:
         counts = np.full(len(fn.ids), K, dtype=int)
+    plain = np.zeros(len(fn.ids), bool)
     if linear:
         cov, mean = fn.linear(radiance) if fn.ids else (np.zeros((0, 2, 2)), np.zeros((0, 2)))
+        plain = ~model_in_range(cov)
+        counts[plain] = PLAIN_DOF + 1 if K is None else K     # (this frame's blob alone: unpooled)
     Kf = int(counts.max(initial=0))
     samples, pred = np.full((Kf, len(fn.ids), 2), np.nan), np.full((Kf, len(fn.ids), 2), np.nan)
     for k in range(Kf):
@@ -366,19 +409,32 @@ def measure_frame(scene: Scene, sensor, frame, radiance: np.ndarray, dn: np.ndar
         if linear:
             pred[k] = fn.predicted(crops, sel)
     if not linear:         # (marked: pooled over the pose by pose_rows)
-        return [{**r, "_plain": True} for r in rows(frame.frame_id, fn.active, fn.ids, centres, samples, counts)]
+        return [{**r, "_plain": True}
+                for r in rows(frame.frame_id, fn.active, fn.ids, centres, samples, counts, pooled=True)]
+    done = {lid: blob_stats(samples[:counts[j], j], centres[j]) for j, lid in enumerate(fn.ids) if plain[j]}
     cvs = {lid: dict(cov=cov[j], c0=mean[j], xy=samples[:counts[j], j], pred=pred[:counts[j], j],
-                     centre=centres[j]) for j, lid in enumerate(fn.ids)}
-    return [{"frame_id": int(frame.frame_id), "led_id": int(i), **_NAN_ROW,
+                     centre=centres[j]) for j, lid in enumerate(fn.ids) if not plain[j]}
+    return [{"frame_id": int(frame.frame_id), "led_id": int(i), **done.get(int(i), _NAN_ROW),
              **({"_cv": cvs[int(i)]} if int(i) in cvs else {})} for i in fn.active]
 
 
+def model_in_range(cov: np.ndarray) -> np.ndarray:
+    """Per LED, whether its first-order covariance (n, 2, 2; :meth:`FrameNoise.linear`) is within
+    the model's range, σ under :data:`LINEAR_MAX_SIGMA_PX` on both axes; NaN (no blob in the
+    noise-free window) counts as in range, and gets its NaN row from :func:`control_pool`.
+    Measured: 2.2 and 3.5 px on the two blobs of ci-small at ¼ scale where the model failed
+    (the detector's own σ 1.1 and 1.5 px: :func:`_model_explains`), at most 0.14 px on the others
+    and 0.012 px at full scale."""
+    var = np.diagonal(np.asarray(cov, dtype=float), axis1=1, axis2=2)
+    return ~(np.nan_to_num(var, nan=0.0) >= LINEAR_MAX_SIGMA_PX ** 2).any(axis=1)
+
+
 def rows(frame_id: int, active: Sequence[int], ids: Sequence[int], centres: Sequence[tuple[float, float]],
-         samples: np.ndarray, counts: Sequence[int] | None = None) -> list[dict]:
+         samples: np.ndarray, counts: Sequence[int] | None = None, pooled: bool = False) -> list[dict]:
     """Per active LED: the statistics of its (K, 2) centroid samples, the first ``counts[j]`` of
-    them (default all; NaN rows for the others)."""
+    them (default all; NaN rows for the others); ``pooled`` as :func:`blob_stats`'s."""
     K = len(samples)
-    stats = {lid: blob_stats(samples[:K if counts is None else counts[j], j], c)
+    stats = {lid: blob_stats(samples[:K if counts is None else counts[j], j], c, pooled)
              for j, (lid, c) in enumerate(zip(ids, centres))}
     return [{"frame_id": int(frame_id), "led_id": int(i), **stats.get(int(i), _NAN_ROW)} for i in active]
 
@@ -402,9 +458,11 @@ def control_pool(cvs: Sequence[dict]) -> list[dict]:
     exposures' plain sample covariance (tests/test_centroid_noise.py; the module docstring).  The
     frames of a pose see the LED from the same place through the same lens; they differ in the
     stripes' phase and in which neighbours glow beside it.  The bias: ``c0`` plus the pooled
-    mean of ``xy − pred − c0``, minus the projected centre.  A frame that detected the LED in
-    fewer than 2 or :data:`MIN_DETECTED` of its exposures, or an LED with fewer than 2 degrees
-    of freedom over the pose: NaN rows."""
+    mean of ``xy − pred − c0``, minus the projected centre.  Where ``cov + Δ`` of some frame is
+    not at least half its model's covariance in every direction (:func:`_model_explains`: the
+    model is no control there), the same exposures' plain statistics (:func:`_plain_pool`).  A
+    frame that detected the LED in fewer than 2 or :data:`MIN_DETECTED` of its exposures, or an
+    LED with fewer than 2 degrees of freedom over the pose: NaN rows."""
     acc, dof, offs, good, ns = np.zeros((2, 2)), 0, [], [], []
     for cv in cvs:
         x, p = cv["xy"], cv["pred"]
@@ -417,20 +475,64 @@ def control_pool(cvs: Sequence[dict]) -> list[dict]:
             acc += (n - 1) * (np.cov(x[ok].T, ddof=1) - np.cov(p[ok].T, ddof=1))
             dof += n - 1
             offs.append(x[ok] - p[ok] - cv["c0"])
-    off = np.concatenate(offs).mean(axis=0) if offs else np.full(2, np.nan)
+    if dof < 2:
+        return [{**_NAN_ROW, "n_exposures": n} for n in ns]
+    if not all(_model_explains(cv["cov"], cv["cov"] + acc / dof) for cv, g in zip(cvs, good) if g):
+        return _plain_pool(cvs, good, ns)
+    off = np.concatenate(offs).mean(axis=0)
     out = []
     for cv, g, n in zip(cvs, good, ns):
-        if not g or dof < 2:
+        if not g:
             out.append({**_NAN_ROW, "n_exposures": n})
             continue
-        S = cv["cov"] + acc / dof
-        w, V = np.linalg.eigh(0.5 * (S + S.T))          # (a draw can leave it just off positive)
-        S = (V * np.maximum(w, 0.0)) @ V.T
-        su, sv = math.sqrt(S[0, 0]), math.sqrt(S[1, 1])
         m = cv["c0"] + off
-        out.append(dict(sigma_u_px=su, sigma_v_px=sv, rho=float(S[0, 1] / (su * sv)) if su > 0 and sv > 0 else 0.0,
+        out.append(dict(**covariance_stats(cv["cov"] + acc / dof, dof),
                         bias_u_px=float(m[0] - cv["centre"][0]), bias_v_px=float(m[1] - cv["centre"][1]),
                         n_exposures=n))
+    return out
+
+
+def _model_explains(cov_lin: np.ndarray, S: np.ndarray) -> bool:
+    """Whether a frame's control-variate covariance ``S`` (``cov_lin + Δ``) keeps at least half
+    of the first-order model's ``cov_lin`` in every direction (the least generalised eigenvalue
+    of S against cov_lin at least ½), the model itself positive definite.  The model is the
+    detector's derivative: where it holds, the detector's covariance is the model's give or take
+    its nonlinear part (measured, 60 exposures of each blob against its model, pose 0 to 3: the
+    least generalised eigenvalue 0.72 to 1.6 over ci-small's 52 blobs, the largest up to 2.3;
+    at ¼ of its scale 0.58 and up); a detector that moves far less than its derivative says
+    (at ¼ scale 0.17 and 0.24: two dim, striped blobs whose model gave σ_v 3.5 and 2.2 px for
+    1.4 and 1.1 px) is outside the model's range, and there Δ's sampling error, of the size of
+    cov(pred), made ``cov + Δ`` indefinite: clipped to positive, it had come out singular (ρ = ±1,
+    σ_v 0.011 px).  Judged on the pooled Δ (≥ :data:`CONTROL_DOF` degrees of freedom), a blob
+    within the model's range can fail it by chance: it is then measured as well, if less
+    precisely, by the plain covariance."""
+    try:
+        L = np.linalg.cholesky(cov_lin)
+    except np.linalg.LinAlgError:
+        return False
+    Li = np.linalg.inv(L)
+    return bool(np.linalg.eigvalsh(Li @ S @ Li.T)[0] >= 0.5)
+
+
+def _plain_pool(cvs: Sequence[dict], good: Sequence[bool], ns: Sequence[int]) -> list[dict]:
+    """:func:`control_pool`'s rows where the model is no control: the exposures' own within-frame
+    covariance pooled over the pose's frames (as :func:`pool_pose`), each frame's bias the mean
+    of its centroids minus the projected centre."""
+    acc, dof = np.zeros((2, 2)), 0
+    for cv, g in zip(cvs, good):
+        if g:
+            x = cv["xy"][np.isfinite(cv["xy"]).all(axis=1) & np.isfinite(cv["pred"]).all(axis=1)]
+            acc += (len(x) - 1) * np.cov(x.T, ddof=1)
+            dof += len(x) - 1
+    out = []
+    for cv, g, n in zip(cvs, good, ns):
+        if not g:
+            out.append({**_NAN_ROW, "n_exposures": n})
+            continue
+        x = cv["xy"][np.isfinite(cv["xy"]).all(axis=1) & np.isfinite(cv["pred"]).all(axis=1)]
+        m = x.mean(axis=0)
+        out.append(dict(**covariance_stats(acc / dof, dof), bias_u_px=float(m[0] - cv["centre"][0]),
+                        bias_v_px=float(m[1] - cv["centre"][1]), n_exposures=n))
     return out
 
 
@@ -457,20 +559,36 @@ def pose_rows(rows_: list[dict]) -> list[dict]:
     return out
 
 
-def blob_stats(xy: np.ndarray, centre: tuple[float, float]) -> dict:
-    """σ_u, σ_v, ρ and the bias of (K, 2) samples (NaN rows: not detected)."""
+def blob_stats(xy: np.ndarray, centre: tuple[float, float], pooled: bool = False) -> dict:
+    """σ_u, σ_v, ρ and the bias of (K, 2) samples (NaN rows: not detected in 3 of them, or in
+    fewer than :data:`MIN_DETECTED`); ``pooled``: the sample's own σ's and ρ, which
+    :func:`pool_pose` pools and makes positive definite once, with the pose's degrees of
+    freedom."""
     ok = np.isfinite(xy).all(axis=1)
     n = int(ok.sum())
     if n < max(3, MIN_DETECTED * len(xy)):
-        return dict(sigma_u_px=np.nan, sigma_v_px=np.nan, rho=np.nan, bias_u_px=np.nan,
-                    bias_v_px=np.nan, n_exposures=n)
+        return {**_NAN_ROW, "n_exposures": n}
     x = xy[ok]
-    cov = np.cov(x.T, ddof=1)
-    su, sv = math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1])
-    rho = cov[0, 1] / (su * sv) if su > 0 and sv > 0 else 0.0
     m = x.mean(axis=0)
-    return dict(sigma_u_px=su, sigma_v_px=sv, rho=float(rho), bias_u_px=float(m[0] - centre[0]),
-                bias_v_px=float(m[1] - centre[1]), n_exposures=n)
+    return dict(**covariance_stats(np.cov(x.T, ddof=1), None if pooled else n - 1),
+                bias_u_px=float(m[0] - centre[0]), bias_v_px=float(m[1] - centre[1]), n_exposures=n)
+
+
+def covariance_stats(S: np.ndarray, dof: int | None) -> dict:
+    """``sigma_u_px, sigma_v_px, rho`` of a 2×2 covariance ``S`` (positive semi-definite) estimated
+    with ``dof`` degrees of freedom, never singular as written (module docstring, "Never
+    singular"): σ at least :data:`MIN_SIGMA_PX`, and |ρ| at most ``dof / (dof + 1)``, the
+    correlation of perfectly correlated samples pooled with one more sample of the same σ's and
+    uncorrelated axes, a change of the covariance's off-diagonal under its own sampling error.
+    ``dof`` None: ``S`` as it is, for pooling (:func:`blob_stats`)."""
+    su, sv = math.sqrt(max(float(S[0, 0]), 0.0)), math.sqrt(max(float(S[1, 1]), 0.0))
+    if dof is None:
+        return dict(sigma_u_px=su, sigma_v_px=sv, rho=float(S[0, 1]) / (su * sv) if su > 0 and sv > 0 else 0.0)
+    # (an axis below the floor is rounding, whose correlation with the other means nothing)
+    rho = float(S[0, 1]) / (su * sv) if min(su, sv) >= MIN_SIGMA_PX else 0.0
+    cap = dof / (dof + 1)
+    return dict(sigma_u_px=max(su, MIN_SIGMA_PX), sigma_v_px=max(sv, MIN_SIGMA_PX),
+                rho=min(max(rho, -cap), cap))
 
 
 def pool_pose(rows_: list[dict]) -> list[dict]:
@@ -494,10 +612,7 @@ def pool_pose(rows_: list[dict]) -> list[dict]:
         if a is None or not np.isfinite(r["sigma_u_px"]):
             out.append(r)
             continue
-        S = a[0] / a[1]
-        su, sv = math.sqrt(S[0, 0]), math.sqrt(S[1, 1])
-        out.append({**r, "sigma_u_px": su, "sigma_v_px": sv,
-                    "rho": float(S[0, 1] / (su * sv)) if su > 0 and sv > 0 else 0.0})
+        out.append({**r, **covariance_stats(a[0] / a[1], a[1])})
     return out
 
 
