@@ -596,11 +596,10 @@ def test_the_bound_leaves_cut_blobs_out_where_every_solver_does():
 
 # ------------------------------------------------- never singular as written, never trusted blind
 def _written(rows_):
-    """Rows as the table holds them: through the writer's bytes and back, positive definite."""
+    """Rows as the table holds them: through the writer's bytes and back, validated."""
     import io
     df = pd.read_csv(io.BytesIO(cn.part_bytes(rows_)))
-    S = bound.covariances(df.sigma_u_px, df.sigma_v_px, df.rho)
-    assert (df.sigma_u_px > 0).all() and (df.rho.abs() < 1).all() and np.linalg.eigvalsh(S).min() > 0
+    cn.check_table("t.csv", df, df.frame_id, df.led_id)
     return df
 
 
@@ -653,6 +652,115 @@ def test_the_control_variate_where_the_model_is_no_model():
     assert not cn.model_in_range(cov_lin[None])[0] and cn.model_in_range(1e-4 * np.eye(2)[None])[0]
     assert cn.model_in_range(np.full((1, 2, 2), np.nan))[0]        # (its NaN row comes later)
     _written([dict(frame_id=0, led_id=0, **st), dict(frame_id=0, led_id=1, **follows)])
+
+
+@pytest.fixture(scope="module")
+def tiny_ci(tmp_path_factory):
+    """ci-small at 1/4 scale, one pose (two frames), low spp: a real dataset with its table."""
+    from benchmark.run.cli import main
+    root = tmp_path_factory.mktemp("tiny") / "ds"
+    assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(root), "--scale", "0.25",
+                 "--spp", "4", "--poses", "1"]) == 0
+    return root
+
+
+def _rehash(ds):
+    """A manifest that matches altered files: what a careless (or hostile) producer writes."""
+    import hashlib
+    import json
+    m = json.loads((ds / "manifest.json").read_text())
+    for rel in m["files"]:
+        b = (ds / rel).read_bytes()
+        m["files"][rel] = {"sha256": hashlib.sha256(b).hexdigest(), "bytes": len(b)}
+    (ds / "manifest.json").write_text(json.dumps(m))
+
+
+def _tamper(edit):
+    """A mutation of truth/centroid_noise.csv's text cells at its first measured row (i)."""
+    def f(ds):
+        df = pd.read_csv(ds / cn.TABLE, dtype=str, keep_default_na=False)
+        i = int(np.flatnonzero(df.sigma_u_px != "")[0])
+        df = edit(df, i)
+        df.to_csv(ds / cn.TABLE, index=False)
+        _rehash(ds)
+        return i, df
+    return f
+
+
+def _cell(col, val):
+    def edit(df, i):
+        df.loc[i, col] = val
+        return df
+    return edit
+
+
+def _duplicate(df, i):
+    return pd.concat([df, df.iloc[[i]]], ignore_index=True)
+
+
+TAMPERED = [
+    # (label, edit, the column named, what the line says); the row is the edited one
+    ("negative sigma", _cell("sigma_u_px", "-0.01"), "sigma_u_px", "-0.01 must be a finite number > 0"),
+    ("zero sigma", _cell("sigma_v_px", "0"), "sigma_v_px", "must be a finite number > 0"),
+    ("rho 1", _cell("rho", "1"), "rho", "1.0 must be finite and strictly between -1 and 1"),
+    ("rho -1", _cell("rho", "-1"), "rho", "strictly between -1 and 1"),
+    ("rho 1.5", _cell("rho", "1.5"), "rho", "1.5 must be finite"),
+    ("NaN rho in a measured row", _cell("rho", ""), "rho", "NaN where the row's other statistics are measured"),
+    ("NaN bias in a measured row", _cell("bias_v_px", "nan"), "bias_v_px", "NaN where"),
+    ("infinite bias", _cell("bias_u_px", "inf"), "bias_u_px", "inf must be finite"),
+    ("text", _cell("sigma_u_px", "small"), "sigma_u_px", "'small' is not a number"),
+    ("unknown frame", _cell("frame_id", "99"), "frame_id", "99 is not a frame of frames.csv"),
+    ("unknown LED", _cell("led_id", "42"), "led_id", "42 is not an LED of leds.csv"),
+    ("one exposure", _cell("n_exposures", "1"), "n_exposures", "at least 2 exposures"),
+]
+
+
+@pytest.mark.parametrize("label,edit,col,what", TAMPERED, ids=[t[0] for t in TAMPERED])
+def test_a_tampered_noise_table_is_refused(tiny_ci, tmp_path, capsys, label, edit, col, what):
+    """Through the bound's reading path (``read_table``, what ``frame_bound`` calls) and through
+    ``occbench evaluate`` (exit 2, one line naming the file, row and column; no report)."""
+    import shutil
+    from benchmark import open_dataset
+    from benchmark.core.exceptions import DatasetError
+    from benchmark.run.cli import main
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_ci, ds)
+    i, df = _tamper(edit)(ds)
+    where = f"{ds / cn.TABLE}: row {i + 2} (frame_id {df.frame_id[i]}, led_id {df.led_id[i]}), column {col}: "
+    with pytest.raises(DatasetError) as err:
+        cn.read_table(open_dataset(ds))
+    assert str(err.value).startswith(where) and what in str(err.value), str(err.value)
+    out = tmp_path / "report"
+    assert main(["--quiet", "evaluate", str(ds), "--out", str(out), "--solver", "pnp_sqpnp"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == [f"occbench: error: {err.value}"]
+    assert not out.exists()
+
+
+def test_a_duplicate_noise_row_is_refused(tiny_ci, tmp_path):
+    import shutil
+    from benchmark import open_dataset
+    from benchmark.core.exceptions import DatasetError
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_ci, ds)
+    i, df = _tamper(_duplicate)(ds)
+    with pytest.raises(DatasetError, match=rf"row {len(df) + 1} \(frame_id {df.frame_id[i]}, led_id "
+                                           rf"{df.led_id[i]}\), column frame_id, led_id: a second row "
+                                           rf"for this frame and LED \(the first is row {i + 2}\)"):
+        cn.read_table(open_dataset(ds))
+
+
+def test_the_writers_table_and_its_not_measured_rows_are_read(tiny_ci):
+    """The render's own table passes, its NaN rows (LEDs switched on but not seen: the bound
+    leaves their frames out) kept as NaN in full, and no row singular."""
+    from benchmark import open_dataset
+    text = pd.read_csv(tiny_ci / cn.TABLE, dtype=str, keep_default_na=False)
+    df = cn.read_table(open_dataset(tiny_ci))
+    nan = df[list(cn.STATS)].isna()
+    assert nan.any().any() and (nan.all(axis=1) == nan.any(axis=1)).all()
+    assert (nan.all(axis=1).to_numpy() == (text.sigma_u_px == "").to_numpy()).all()
+    assert (df.rho.abs() < 1).all() or df.rho.isna().any()
+    assert (df.dropna().rho.abs() < 1).all() and (df.dropna().sigma_u_px > 0).all()
 
 
 def test_a_blob_outside_the_models_range_is_measured_by_plain_exposures():

@@ -112,6 +112,9 @@ error of Δ = cov(centroids) − cov(predictions), of the size of cov(prediction
   office-panels' tables as rendered before is beyond that cap (the largest |ρ|, 0.90 in
   office-panels, has at least 48 degrees of freedom: a cap of 48/49).
 
+:func:`read_table` refuses what the bound could not trust, naming the row and column
+(:func:`check_table`).
+
 Each LED's row has its centroid covariance (``sigma_u_px, sigma_v_px, rho``), its bias, the mean
 centroid minus the projected centre of ``truth/led_pixels.csv`` (``bias_u_px, bias_v_px``), and
 the exposures in which it was detected (``n_exposures``).  LEDs switched on but not visible, or
@@ -707,16 +710,87 @@ def _read_csv(loc) -> pd.DataFrame:
 
 
 def read_table(ds) -> pd.DataFrame | None:
-    """A dataset's ``truth/centroid_noise.csv`` (validated), or None when it has none (older
-    datasets)."""
+    """A dataset's ``truth/centroid_noise.csv``, validated strictly (:func:`check_table`), or
+    None when it has none (older datasets)."""
     from benchmark.data.reader import read_table as _read
     if TABLE not in ds.manifest.get("files", {}):
         return None
-    types = {c: TYPES.get(c, "float") for c in COLUMNS[:2]}
-    df = _read(ds.root / TABLE, types)
-    for c in COLUMNS[2:]:
-        if c not in df.columns:
-            from benchmark.core.exceptions import DatasetError
-            raise DatasetError(f"{ds.root / TABLE}: missing column {c}")
-        df[c] = pd.to_numeric(df[c], errors="coerce")
+    name = str(ds.root / TABLE)
+    df = _read(ds.root / TABLE, {c: "int" for c in TYPES}, name)
+    missing = [c for c in STATS if c not in df.columns]
+    if missing:
+        from benchmark.core.exceptions import DatasetError
+        raise DatasetError(f"{name}: missing column(s) {', '.join(missing)}")
+    for c in STATS:
+        df[c] = _numbers(name, df, c)
+    check_table(name, df, ds.frames["frame_id"], ds.leds.ids)
     return df
+
+
+#: the statistics of a row: all measured, or all NaN (not measured: :data:`_NAN_ROW`)
+STATS = COLUMNS[2:7]
+
+
+def _numbers(name: str, df: pd.DataFrame, col: str) -> pd.Series:
+    """A statistics column as floats: empty (how the table writes NaN) or ``nan`` is NaN; any
+    other text that is not a number is refused, naming the row."""
+    text = df[col].astype(str).str.strip()
+    vals = pd.to_numeric(text, errors="coerce")
+    bad = (vals.isna() & ~text.str.lower().isin(["", "nan"])).to_numpy()
+    if bad.any():
+        i = int(np.argmax(bad))
+        _refuse(name, df, i, col, f"{text.iloc[i]!r} is not a number")
+    return vals.astype(float)
+
+
+def _refuse(name: str, df: pd.DataFrame, i: int, col: str, what: str):
+    """The one-line error for data row ``i`` (0-based), named as every table of the dataset names
+    a row (its line in the file, the header being row 1) and by its frame and LED."""
+    from benchmark.core.exceptions import DatasetError
+    raise DatasetError(f"{name}: row {i + 2} (frame_id {df['frame_id'].iloc[i]}, led_id "
+                       f"{df['led_id'].iloc[i]}), column {col}: {what}")
+
+
+def _row_checks(df: pd.DataFrame, frame_ids, led_ids) -> list[tuple[str, np.ndarray, str]]:
+    """(column, bad rows, what is wrong) of :func:`check_table`, in the order they are told."""
+    stats = df[list(STATS)].to_numpy(dtype=float)
+    nan = np.isnan(stats)
+    measured = ~nan.any(axis=1)
+    su, sv, rho = stats[:, 0], stats[:, 1], stats[:, 2]
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        det = (su * su) * (sv * sv) * (1.0 - rho * rho)        # (σ² may under- or overflow)
+    n = df["n_exposures"].to_numpy()
+    out = [("frame_id", ~df["frame_id"].isin(list(frame_ids)).to_numpy(), "{v} is not a frame of frames.csv"),
+           ("led_id", ~df["led_id"].isin(list(led_ids)).to_numpy(), "{v} is not an LED of leds.csv"),
+           ("n_exposures", n < 0, "{v} is negative")]
+    out += [(c, nan[:, k] & ~nan.all(axis=1),
+             "NaN where the row's other statistics are measured (a row is measured in full, or all "
+             "NaN: not measured)") for k, c in enumerate(STATS)]
+    out += [(c, measured & ~(np.isfinite(x) & (x > 0)), "{v} must be a finite number > 0 (px)")
+            for c, x in (("sigma_u_px", su), ("sigma_v_px", sv))]
+    out += [("rho", measured & ~(np.abs(rho) < 1), "{v} must be finite and strictly between -1 and 1"),
+            ("sigma_u_px, sigma_v_px, rho", measured & ~(np.isfinite(det) & (det > 0)),
+             "the 2x2 covariance is not positive definite in floating point")]
+    out += [(c, measured & ~np.isfinite(stats[:, k]), "{v} must be finite (px)")
+            for k, c in ((3, "bias_u_px"), (4, "bias_v_px"))]
+    out.append(("n_exposures", measured & (n < 2), "{v}: a measured row needs at least 2 exposures"))
+    return out
+
+
+def check_table(name: str, df: pd.DataFrame, frame_ids, led_ids) -> None:
+    """Refuse a noise table (``df``, its statistics as floats) that the bound could not trust,
+    naming the row and column: each row of a frame of frames.csv and an LED of leds.csv, once;
+    measured in full or not at all (all NaN, :data:`_NAN_ROW`: the bound then leaves its frame
+    out); a measured row with σ finite and > 0, |ρ| < 1, a positive definite covariance, a
+    finite bias and at least 2 exposures."""
+    for col, bad, what in _row_checks(df, frame_ids, led_ids):
+        if bad.any():
+            i = int(np.argmax(bad))
+            v = df[col].iloc[i] if col in df.columns else None
+            _refuse(name, df, i, col, what.format(v=v.item() if hasattr(v, "item") else v))
+    dup = df.duplicated(["frame_id", "led_id"]).to_numpy()
+    if dup.any():
+        i = int(np.argmax(dup))
+        same = (df["frame_id"] == df["frame_id"].iloc[i]) & (df["led_id"] == df["led_id"].iloc[i])
+        _refuse(name, df, i, "frame_id, led_id", f"a second row for this frame and LED (the first "
+                f"is row {int(np.argmax(same.to_numpy())) + 2})")

@@ -18,7 +18,7 @@ from benchmark.score import estimates as est_table
 from benchmark.solve import harness
 from benchmark.run import outdir
 from benchmark.score import metrics as scoring
-from benchmark.data.reader import Dataset, open_dataset
+from benchmark.data.reader import Dataset
 from benchmark.data.store import atomic_write
 from benchmark.data.files import sha256_file
 from benchmark.core.exceptions import UsageError
@@ -103,6 +103,15 @@ def score(ds: Dataset, est: pd.DataFrame, dets: pd.DataFrame | None = None, *,
     return scored, table
 
 
+def opened_for_scoring(dataset: str | Path | Dataset) -> Dataset:
+    """The dataset, its centroid-noise table validated now (the bound reads it after the solve:
+    a bad table is refused before minutes of solving, not after)."""
+    from benchmark.detect import noise_table
+    ds = _opened(dataset)
+    noise_table.read_table(ds)
+    return ds
+
+
 def noise_source(scored: pd.DataFrame) -> str:
     """Which centroid noise the scored frames' bound used, in words (for meta.json and the report)."""
     from benchmark.score.bound import SIGMA_SOURCES
@@ -127,7 +136,7 @@ def evaluate(dataset: str | Path | Dataset, solvers: Sequence[Any] | None = None
       the scene's ``evaluation.mode``).
     """
     specs = solver_specs(solvers) if solvers or not estimates else []
-    ds = _opened(dataset)
+    ds = opened_for_scoring(dataset)
     mode, threshold = scene_evaluation(ds.scene, mode)
     if observations is None:
         dets = detect_frames(ds, mode, progress)
@@ -169,7 +178,7 @@ def evaluate_dataset(dataset: str | Path, out: str | Path, *, solvers: Sequence[
     # the run is written into a staging folder that replaces ``out`` in one step at the end:
     # an error, Ctrl-C or kill leaves the previous report as it was
     with outdir.replaced(out, keep=_kept(out, dataset)) as tmp:
-        ds = open_dataset(dataset)
+        ds = opened_for_scoring(dataset)
         mode, threshold = scene_evaluation(ds.scene, mode)
         stage("open_s")
         dets = detect_frames(ds, mode, progress)
@@ -227,7 +236,7 @@ def score_estimates(dataset: str | Path, estimates: str | Path, out: str | Path,
         raise UsageError(f"mode: {mode!r} is not one of {', '.join(MODES)}")
     out = Path(out)
     with outdir.replaced(out, keep=_kept(out, dataset)) as tmp:     # one whole report, as evaluate's
-        ds = open_dataset(dataset)
+        ds = opened_for_scoring(dataset)
         mode, threshold = scene_evaluation(ds.scene, mode)
         est = est_table.read_estimates(estimates, ds.frames.frame_id.tolist())
         est["solver"] = name or Path(estimates).stem

@@ -45,9 +45,6 @@ from benchmark.core.frames import LedMap, Pose, matrix_from_quat
 # association, a merged blob); see centroid_sigma.
 GROSS_OUTLIER_MIN_PX = 3.0
 GROSS_OUTLIER_SIGMAS = 5.0
-#: the least centroid noise a blob is taken to have (px): keeps Σ⁻¹ finite for a blob that every
-#: exposure put on the same spot (a noise-free sensor)
-MIN_SIGMA_PX = 1e-6
 BOUND_COLUMNS = ["frame_id", "n_leds_bound", "sigma_px", "crlb_x_m", "crlb_y_m", "crlb_z_m",
                  "crlb_rmse_3d_m", "bias_rmse_3d_m", "sigma_source"]
 #: what ``sigma_source`` says, in words
@@ -101,12 +98,11 @@ def fisher_information(camera: Camera, pose: Pose | tuple, led_positions: np.nda
 
 
 def covariances(sigma_u: np.ndarray, sigma_v: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """(N, 2, 2) covariances from ``truth/centroid_noise.csv``'s columns (σ at least
-    :data:`MIN_SIGMA_PX`)."""
-    su = np.maximum(np.asarray(sigma_u, dtype=float), MIN_SIGMA_PX)
-    sv = np.maximum(np.asarray(sigma_v, dtype=float), MIN_SIGMA_PX)
-    r = np.clip(np.asarray(rho, dtype=float), -0.999, 0.999)
-    c = r * su * sv
+    """(N, 2, 2) covariances from ``truth/centroid_noise.csv``'s columns, exactly as the table
+    states them: its reader (:func:`benchmark.detect.noise_table.read_table`) refuses σ ≤ 0 and
+    |ρ| ≥ 1, and its writer never writes them, so nothing here moves a value."""
+    su, sv = np.asarray(sigma_u, dtype=float), np.asarray(sigma_v, dtype=float)
+    c = np.asarray(rho, dtype=float) * su * sv
     return np.stack([np.stack([su * su, c], -1), np.stack([c, sv * sv], -1)], -2)
 
 
