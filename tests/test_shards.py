@@ -111,3 +111,95 @@ def test_a_dataset_keeps_its_layout(layouts, tmp_path):
     shutil.copytree(sharded, root)
     for extra in ([], ["--shards", "2"]):
         assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(root), *TINY, *extra]) == 2
+
+
+# ------------------------------------------------------------- one name, one member, one frame
+def _tar(members):
+    """A tar by the tarfile module's plain writer, duplicates and all (what pack refuses)."""
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w") as tar:
+        for name, data in members:
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("second", ["frame_000001.png", "./frame_000001.png"])
+def test_a_shard_with_a_member_twice_is_refused(tmp_path, second):
+    from benchmark.data.shards import index
+    p = tmp_path / "shard_000000.tar"
+    p.write_bytes(_tar([("frame_000001.png", b"\x89PNG a"), ("frame_000001.json", b"{}\n"),
+                        (second, b"\x89PNG b")]))
+    with pytest.raises(DatasetError, match=rf"^{p}: member '{second}' appears twice \(as "
+                                           r"'frame_000001.png' before it\)"):
+        index(p, "shards/shard_000000.tar")
+    p.write_bytes(_tar([("frame_000001.png", b"\x89PNG a"), ("frame_000001.json", b"{}\n")]))
+    assert set(index(p, "s.tar")) == {"s.tar/frame_000001.png", "s.tar/frame_000001.json"}
+
+
+def test_the_writer_never_packs_a_member_twice_nor_plans_one_image_twice(monkeypatch):
+    from benchmark.run import plan as P
+    from benchmark.scene import load_scene
+    with pytest.raises(ValueError, match="'./frame_000001.png' twice"):
+        pack([("frame_000001.png", b"a"), ("./frame_000001.png", b"b")])
+    scene = load_scene("scenes/ci-small.yaml")
+    assert len({fr.image for fr in P.plan(scene, shards=3)}) == len(P.plan(scene)) == 8
+    monkeypatch.setattr(P, "image_name", lambda fid, output: "images/frame.png")
+    with pytest.raises(ValueError, match="two frames name one image"):
+        P.plan(scene)
+
+
+@pytest.fixture(scope="module")
+def tiny_sharded(tmp_path_factory):
+    """ci-small at 1/4 scale, one pose (two frames) in one shard."""
+    return render(tmp_path_factory.mktemp("tiny") / "ds", "--poses", "1", "--shards", "1")
+
+
+def _rehash(ds):
+    """A manifest that matches altered files: what a careless (or hostile) producer writes."""
+    import hashlib
+    m = json.loads((ds / "manifest.json").read_text())
+    for rel in m["files"]:
+        b = (ds / rel).read_bytes()
+        m["files"][rel] = {"sha256": hashlib.sha256(b).hexdigest(), "bytes": len(b)}
+    (ds / "manifest.json").write_text(json.dumps(m))
+
+
+def test_a_dataset_whose_shard_holds_a_member_twice_is_refused(tiny_sharded, tmp_path, capsys):
+    """A member appended again under its name (what ``tar -r`` does): one reader takes the first,
+    another the last; refused on read, naming the shard and the member, and by `occbench
+    evaluate` in one line, nothing written."""
+    import shutil
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_sharded, ds)
+    shard = ds / "shards/shard_000000.tar"
+    with tarfile.open(shard) as tar:
+        first = tar.getmembers()[0]
+        data = tar.extractfile(first).read()
+    with tarfile.open(shard, "a") as tar:
+        info = tarfile.TarInfo(first.name)
+        info.size = len(data)
+        tar.addfile(info, io.BytesIO(data))
+    _rehash(ds)
+    want = f"{shard}: member '{first.name}' appears twice"
+    with pytest.raises(DatasetError, match=want):
+        open_dataset(ds)
+    assert main(["--quiet", "evaluate", str(ds), "--out", str(tmp_path / "r"), "--solver", "pnp_sqpnp"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and want in err[0] and not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("same", [lambda im: im, lambda im: im.replace(".tar/", ".tar/./")],
+                         ids=["the same name", "the same path"])
+def test_two_frames_naming_one_image_are_refused(tiny_sharded, tmp_path, same):
+    import shutil
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_sharded, ds)
+    frames = pd.read_csv(ds / "frames.csv", dtype=str, keep_default_na=False)
+    frames.loc[1, "image"] = same(frames.image[0])
+    frames.to_csv(ds / "frames.csv", index=False)
+    _rehash(ds)
+    with pytest.raises(DatasetError, match=rf"^{ds / 'frames.csv'}: row 3: frame_id 1 names image "
+                                           rf"'{frames.image[1]}', as frame_id 0 does \(row 2\)"):
+        open_dataset(ds)

@@ -115,6 +115,20 @@ def _unique(path: Path, df: pd.DataFrame, col: str) -> None:
                            f"{first + 2})")
 
 
+def _distinct_images(path: Path, frames: pd.DataFrame) -> None:
+    """Refuse two frames that name one image (compared as paths: ``images/./a.png`` is
+    ``images/a.png``): each would be scored against its own truth on the other's pixels."""
+    import posixpath
+    first: dict[str, int] = {}
+    for i, (fid, image) in enumerate(zip(frames["frame_id"], frames["image"])):
+        key = posixpath.normpath(str(image))
+        if key in first:
+            j = first[key]
+            raise DatasetError(f"{path}: row {i + 2}: frame_id {fid} names image {image!r}, as frame_id "
+                               f"{frames['frame_id'].iloc[j]} does (row {j + 2}); each frame has its own")
+        first[key] = i
+
+
 @dataclass(frozen=True, eq=False)
 class Dataset:
     root: "Path | StorePath"
@@ -262,6 +276,7 @@ def open_dataset(root: str | Path, *, verify: bool = True) -> Dataset:
     imu = read_table(root / "imu.csv", TABLES["imu.csv"])
     _unique(root / "leds.csv", leds_df, "led_id")
     _unique(root / "frames.csv", frames, "frame_id")
+    _distinct_images(root / "frames.csv", frames)
     members = {}
     for rel in files:
         if shards.is_shard(rel):

@@ -49,12 +49,21 @@ def _member(tar: tarfile.TarFile, name: str, data: bytes) -> None:
 
 
 def pack(members: Iterable[tuple[str, bytes]]) -> bytes:
-    """A tar of ``members`` (name, bytes), in the order given, with no varying header field."""
-    buf = io.BytesIO()
+    """A tar of ``members`` (name, bytes), in the order given, with no varying header field;
+    two members of one name (as :func:`index` compares them) are a bug of the caller."""
+    buf, seen = io.BytesIO(), set()
     with tarfile.open(fileobj=buf, mode="w", format=tarfile.USTAR_FORMAT) as tar:
         for name, data in members:
+            if _key(name) in seen:
+                raise ValueError(f"pack: member {name!r} twice (a reader would take one of them)")
+            seen.add(_key(name))
             _member(tar, name, data)
     return buf.getvalue()
+
+
+def _key(name: str) -> str:
+    """A member's name as extraction would write it (``./a`` and ``a`` are one file)."""
+    return posixpath.normpath(name)
 
 
 def frame_json(inputs: Mapping) -> bytes:
@@ -67,6 +76,13 @@ def index(path, rel: str) -> dict[str, tuple[int, int]]:
     from benchmark.data.store import open_bin
     try:
         with open_bin(path) as f, tarfile.open(fileobj=f, mode="r:") as tar:
-            return {f"{rel}/{m.name}": (m.offset_data, m.size) for m in tar.getmembers() if m.isfile()}
+            infos = tar.getmembers()
     except (tarfile.TarError, OSError) as exc:
         raise DatasetError(f"{path}: not a readable tar shard ({exc})") from None
+    seen: dict[str, str] = {}
+    for m in infos:            # (every entry: a directory or link of a file's name shadows it too)
+        if _key(m.name) in seen:
+            raise DatasetError(f"{path}: member {m.name!r} appears twice (as {seen[_key(m.name)]!r} "
+                               "before it): which one a reader takes depends on the reader")
+        seen[_key(m.name)] = m.name
+    return {f"{rel}/{m.name}": (m.offset_data, m.size) for m in infos if m.isfile()}

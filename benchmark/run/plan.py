@@ -53,6 +53,8 @@ def plan(scene: Scene, shards: int | None = None) -> list[FramePlan]:
             if shards:
                 image = f"{shard_name(shard_of(i, len(poses), shards))}/{posixpath.basename(image)}"
             out.append(FramePlan(fid, p, k, tuple(order[:k]), image))
+    if len({fr.image for fr in out}) != len(out):        # (the reader refuses such a dataset)
+        raise ValueError("plan: two frames name one image")
     return out
 
 
