@@ -592,3 +592,207 @@ def test_the_bound_leaves_cut_blobs_out_where_every_solver_does():
     assert got[got.frame_id == 0].led_id.tolist() == [0, 1, 2, 3]
     assert got[got.frame_id == 1].led_id.tolist() == [0, 1, 2, 3]
     assert whole_where_enough(det.drop(columns="truncated")).led_id.tolist() == [0, 1, 2, 3, 4, 0, 1, 2, 3]
+
+
+# ------------------------------------------------- never singular as written, never trusted blind
+def _written(rows_):
+    """Rows as the table holds them: through the writer's bytes and back, validated."""
+    import io
+    df = pd.read_csv(io.BytesIO(cn.part_bytes(rows_)))
+    cn.check_table("t.csv", df, df.frame_id, df.led_id)
+    return df
+
+
+def test_perfectly_correlated_exposures_give_a_positive_definite_covariance():
+    """u and v moving together in every exposure (v = 2u + c), or not at all: the sample
+    covariance is singular; the row keeps the sample σ's and takes |ρ| = ν/(ν + 1) (ν = K − 1),
+    σ at least MIN_SIGMA_PX, and passes the strict reader."""
+    g = np.random.default_rng(7)
+    u = g.normal(0.0, 0.05, 8)
+    xy = np.stack([100 + u, 50 - 2 * u], axis=1)
+    s = cn.blob_stats(xy, (100.0, 50.0))
+    assert s["sigma_u_px"] == pytest.approx(np.std(u, ddof=1), rel=1e-12)
+    assert s["sigma_v_px"] == pytest.approx(2 * np.std(u, ddof=1), rel=1e-12)
+    assert s["rho"] == -7 / 8                                     # the sample's is -1
+    still = cn.blob_stats(np.tile([100.2, 50.1], (8, 1)), (100.0, 50.0))
+    assert still["sigma_u_px"] == still["sigma_v_px"] == cn.MIN_SIGMA_PX and still["rho"] == 0.0
+    raw = cn.blob_stats(xy, (100.0, 50.0), pooled=True)             # (a photo's frame, pooled next)
+    assert raw["rho"] == pytest.approx(-1.0, abs=1e-12)
+    pooled = cn.pool_pose([dict(frame_id=f, led_id=3, **raw) for f in (0, 1)])
+    assert pooled[0]["rho"] == pytest.approx(-14 / 15) and pooled[0]["sigma_u_px"] == pytest.approx(s["sigma_u_px"])
+    for r in (s, still, pooled[0]):
+        S = bound.covariances(r["sigma_u_px"], r["sigma_v_px"], r["rho"])
+        assert np.linalg.eigvalsh(S).min() > 0
+    df = _written([{**r, "frame_id": 0, "led_id": i} for i, r in enumerate((s, still, pooled[0]))])
+    assert (df.rho.abs() < 1).all()
+
+
+def test_the_control_variate_where_the_model_is_no_model():
+    """The model's prediction scatters 4 times as far as the detector's centroid along v (a dim,
+    striped blob: the case that wrote ρ = -1 and σ_v = 0.011 px where the exposures scatter by
+    1.5 px): cov_lin + Δ is indefinite, and the row is the exposures' own covariance and mean;
+    where the detector follows its model (Δ small), the control variate as before."""
+    g = np.random.default_rng(11)
+    K = 8
+    cov_lin = np.array([[0.016, 0.18], [0.18, 12.4]])
+    z = g.standard_normal((K, 2))
+    z = (z - z.mean(0)) @ np.linalg.inv(np.linalg.cholesky(np.cov(z.T)).T)      # sample cov = I
+    pred = z @ np.linalg.cholesky(1.5 * cov_lin).T        # 8 draws that scatter 1.5 times as far
+    xy = np.array([71.7, 72.6]) + pred * [1.0, 0.25] + g.normal(0, [0.01, 0.3], (K, 2))
+    st = cn.control_stats(cov_lin, np.array([71.7, 72.6]), xy, pred, (71.75, 72.84))
+    S = np.cov(xy.T)
+    assert np.linalg.eigvalsh(cov_lin + S - np.cov(pred.T)).min() < 0     # (clipped: it was singular)
+    assert st["sigma_u_px"] == pytest.approx(math.sqrt(S[0, 0]), rel=1e-12)
+    assert st["sigma_v_px"] == pytest.approx(math.sqrt(S[1, 1]), rel=1e-12)
+    assert st["rho"] == pytest.approx(S[0, 1] / math.sqrt(S[0, 0] * S[1, 1]), rel=1e-12)
+    assert st["bias_v_px"] == pytest.approx(xy[:, 1].mean() - 72.84, rel=1e-12)
+    follows = cn.control_stats(cov_lin, np.array([71.7, 72.6]), 71.7 + pred + 1e-3 * g.normal(size=(K, 2)),
+                               pred, (71.75, 72.84))
+    assert follows["sigma_v_px"] == pytest.approx(math.sqrt(cov_lin[1, 1]), rel=0.01)
+    assert not cn.model_in_range(cov_lin[None])[0] and cn.model_in_range(1e-4 * np.eye(2)[None])[0]
+    assert cn.model_in_range(np.full((1, 2, 2), np.nan))[0]        # (its NaN row comes later)
+    _written([dict(frame_id=0, led_id=0, **st), dict(frame_id=0, led_id=1, **follows)])
+
+
+@pytest.fixture(scope="module")
+def tiny_ci(tmp_path_factory):
+    """ci-small at 1/4 scale, one pose (two frames), low spp: a real dataset with its table."""
+    from benchmark.run.cli import main
+    root = tmp_path_factory.mktemp("tiny") / "ds"
+    assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(root), "--scale", "0.25",
+                 "--spp", "4", "--poses", "1"]) == 0
+    return root
+
+
+def _rehash(ds):
+    """A manifest that matches altered files: what a careless (or hostile) producer writes."""
+    import hashlib
+    import json
+    m = json.loads((ds / "manifest.json").read_text())
+    for rel in m["files"]:
+        b = (ds / rel).read_bytes()
+        m["files"][rel] = {"sha256": hashlib.sha256(b).hexdigest(), "bytes": len(b)}
+    (ds / "manifest.json").write_text(json.dumps(m))
+
+
+def _tamper(edit):
+    """A mutation of truth/centroid_noise.csv's text cells at its first measured row (i)."""
+    def f(ds):
+        df = pd.read_csv(ds / cn.TABLE, dtype=str, keep_default_na=False)
+        i = int(np.flatnonzero(df.sigma_u_px != "")[0])
+        df = edit(df, i)
+        df.to_csv(ds / cn.TABLE, index=False)
+        _rehash(ds)
+        return i, df
+    return f
+
+
+def _cell(col, val):
+    def edit(df, i):
+        df.loc[i, col] = val
+        return df
+    return edit
+
+
+def _duplicate(df, i):
+    return pd.concat([df, df.iloc[[i]]], ignore_index=True)
+
+
+TAMPERED = [
+    # (label, edit, the column named, what the line says); the row is the edited one
+    ("negative sigma", _cell("sigma_u_px", "-0.01"), "sigma_u_px", "-0.01 must be a finite number > 0"),
+    ("zero sigma", _cell("sigma_v_px", "0"), "sigma_v_px", "must be a finite number > 0"),
+    ("rho 1", _cell("rho", "1"), "rho", "1.0 must be finite and strictly between -1 and 1"),
+    ("rho -1", _cell("rho", "-1"), "rho", "strictly between -1 and 1"),
+    ("rho 1.5", _cell("rho", "1.5"), "rho", "1.5 must be finite"),
+    ("NaN rho in a measured row", _cell("rho", ""), "rho", "NaN where the row's other statistics are measured"),
+    ("NaN bias in a measured row", _cell("bias_v_px", "nan"), "bias_v_px", "NaN where"),
+    ("infinite bias", _cell("bias_u_px", "inf"), "bias_u_px", "inf must be finite"),
+    ("text", _cell("sigma_u_px", "small"), "sigma_u_px", "'small' is not a number"),
+    ("unknown frame", _cell("frame_id", "99"), "frame_id", "99 is not a frame of frames.csv"),
+    ("unknown LED", _cell("led_id", "42"), "led_id", "42 is not an LED of leds.csv"),
+    ("one exposure", _cell("n_exposures", "1"), "n_exposures", "at least 2 exposures"),
+]
+
+
+@pytest.mark.parametrize("label,edit,col,what", TAMPERED, ids=[t[0] for t in TAMPERED])
+def test_a_tampered_noise_table_is_refused(tiny_ci, tmp_path, capsys, label, edit, col, what):
+    """Through the bound's reading path (``read_table``, what ``frame_bound`` calls) and through
+    ``occbench evaluate`` (exit 2, one line naming the file, row and column; no report)."""
+    import shutil
+    from benchmark import open_dataset
+    from benchmark.core.exceptions import DatasetError
+    from benchmark.run.cli import main
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_ci, ds)
+    i, df = _tamper(edit)(ds)
+    where = f"{ds / cn.TABLE}: row {i + 2} (frame_id {df.frame_id[i]}, led_id {df.led_id[i]}), column {col}: "
+    with pytest.raises(DatasetError) as err:
+        cn.read_table(open_dataset(ds))
+    assert str(err.value).startswith(where) and what in str(err.value), str(err.value)
+    out = tmp_path / "report"
+    assert main(["--quiet", "evaluate", str(ds), "--out", str(out), "--solver", "pnp_sqpnp"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == [f"occbench: error: {err.value}"]
+    assert not out.exists()
+
+
+def test_a_duplicate_noise_row_is_refused(tiny_ci, tmp_path):
+    import shutil
+    from benchmark import open_dataset
+    from benchmark.core.exceptions import DatasetError
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_ci, ds)
+    i, df = _tamper(_duplicate)(ds)
+    with pytest.raises(DatasetError, match=rf"row {len(df) + 1} \(frame_id {df.frame_id[i]}, led_id "
+                                           rf"{df.led_id[i]}\), column frame_id, led_id: a second row "
+                                           rf"for this frame and LED \(the first is row {i + 2}\)"):
+        cn.read_table(open_dataset(ds))
+
+
+def test_the_writers_table_and_its_not_measured_rows_are_read(tiny_ci):
+    """The render's own table passes, its NaN rows (LEDs switched on but not seen: the bound
+    leaves their frames out) kept as NaN in full, and no row singular."""
+    from benchmark import open_dataset
+    text = pd.read_csv(tiny_ci / cn.TABLE, dtype=str, keep_default_na=False)
+    df = cn.read_table(open_dataset(tiny_ci))
+    nan = df[list(cn.STATS)].isna()
+    assert nan.any().any() and (nan.all(axis=1) == nan.any(axis=1)).all()
+    assert (nan.all(axis=1).to_numpy() == (text.sigma_u_px == "").to_numpy()).all()
+    assert (df.rho.abs() < 1).all() or df.rho.isna().any()
+    assert (df.dropna().rho.abs() < 1).all() and (df.dropna().sigma_u_px > 0).all()
+
+
+def test_a_blob_outside_the_models_range_is_measured_by_plain_exposures():
+    """ci-small at 1/4 scale, pose 3's 9-LED frame: LED 7 is dim and striped, and its first-order
+    model gives σ_v 3.5 px where the detector's centroid scatters by 1.5 px (200 exposures).  The
+    control variate wrote ρ = -1 and σ_v = 0.011 px for it; now the blob is measured by
+    :data:`PLAIN_DOF` + 1 plain exposures of its frame: σ within 3 standard errors (1/sqrt(2·48)
+    each) of the 200 exposures' (measured 0.76 and 0.93 of them), |ρ| < 1; the frame's other
+    blobs as before, by the control variate."""
+    from benchmark.render import render_pose, setup_variant
+    from benchmark.render.optics import apply_to_layers
+    d = load_scene("scenes/ci-small.yaml").to_dict()
+    d["render"] = {**d["render"], "scale": 0.25, "spp": 4}
+    scene = scene_from_dict(d, "ci-small at 1/4")
+    setup_variant(scene.render.variant)
+    frames = [f for f in P.plan(scene) if f.pose.pose_id == 3]
+    layers = apply_to_layers(render_pose(scene, P.scene_camera(scene), frames[0].pose),
+                             scene.camera.optics, scene.render.scale)
+    sensor = Sensor.from_spec(scene.camera, scene.render.scale)
+    fr = frames[1]
+    rad, img, _ = expose_frame(scene, sensor, layers, fr)
+    fn = cn.FrameNoise(scene, sensor, fr.pose, fr.active, img)
+    j = fn.ids.index(7)
+    assert np.sqrt(fn.linear(rad)[0][j, 1, 1]) > 3.0 > cn.LINEAR_MAX_SIGMA_PX
+    rows_ = render_default(cn.measure_frame, scene, sensor, fr, rad, img, b"", pose_frames=frames)
+    assert [r_["led_id"] for r_ in rows_ if "_cv" not in r_] == [7]
+    row = cn.pose_rows(rows_)[fr.active.index(7)]
+    plain = np.array([fn.centroids(fn.exposure(rad, rng(scene.seed, "plain-check", fr.frame_id, k)), [j])[j]
+                      for k in range(200)])
+    want = np.sqrt(np.diag(np.cov(plain.T)))
+    got = np.array([row["sigma_u_px"], row["sigma_v_px"]])
+    print(f"σ {np.round(got, 3)} against 200 exposures' {np.round(want, 3)}, ρ {row['rho']:.2f}")
+    assert want[1] > 1.0 and row["n_exposures"] == cn.PLAIN_DOF + 1 and abs(row["rho"]) < 1
+    assert np.all(np.abs(got / want - 1) < 3 / math.sqrt(2 * cn.PLAIN_DOF))
+    _written(cn.pose_rows(rows_))

@@ -637,15 +637,15 @@ def _png_declaring(w, h):
 def test_a_dataset_frame_declaring_100000_x_100000_px_is_2_naming_it(tiny, tmp_path, monkeypatch, capsys):
     """Swapped after the dataset was opened (its header is checked there too): refused before
     OpenCV decodes it, naming the file."""
-    from benchmark.run import evaluation
     from benchmark.data.reader import open_dataset
+    from benchmark.run import observe
 
     ds_dir = tmp_path / "ds"
     shutil.copytree(tiny, ds_dir)
     ds = open_dataset(ds_dir)
     bomb = ds_dir / "images" / "frame_000001.png"
     bomb.write_bytes(_png_declaring(100_000, 100_000))
-    monkeypatch.setattr(evaluation, "open_dataset", lambda *_a, **_k: ds)
+    monkeypatch.setattr(observe, "open_dataset", lambda *_a, **_k: ds)     # where _opened finds it
     out = tmp_path / "r"
     assert main(["--quiet", "evaluate", str(ds_dir), "--out", str(out), "--solver", "pnp_sqpnp"]) == 2
     err = one_line_error(capsys)

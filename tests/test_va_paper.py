@@ -157,13 +157,12 @@ def test_a_builtin_with_options_still_runs_inline():
 
 
 def test_evaluate_refuses_a_mistyped_option_before_touching_the_dataset(tmp_path, monkeypatch, capsys):
-    from benchmark.run import cli
-    from benchmark.run import evaluation
+    from benchmark.run import cli, evaluation, observe
 
     def never(*a, **k):
         raise AssertionError("the dataset was opened before the solvers were checked")
 
-    monkeypatch.setattr(evaluation, "open_dataset", never)
+    monkeypatch.setattr(observe, "open_dataset", never)
     monkeypatch.setattr(evaluation, "detect_frames", never)
     code = cli.main(["--quiet", "evaluate", str(tmp_path / "ds"), "--out", str(tmp_path / "out"),
                      "--solver", "va_ica_paper", "--solver", "va_ica:polsh=false"])
