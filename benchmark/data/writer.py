@@ -13,6 +13,7 @@ from typing import Any
 import pandas as pd
 
 from benchmark.core.exceptions import DatasetError
+from benchmark.core.locks import try_lock
 from benchmark.data.files import csv_bytes, safe_relpath, sha256_bytes, sha256_file
 from benchmark.data.manifest import FORMAT, MANIFEST, package_version, producer, producer_change
 from benchmark.data.store import StorePath, atomic_write, location, state_dir, take_lease
@@ -43,16 +44,10 @@ def _lock(root: Path, name: object = None) -> None:
     if key in _held_locks:
         return
     root.mkdir(parents=True, exist_ok=True)
-    fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        import fcntl
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
+    fd = try_lock(root / LOCK)
+    if fd is None:
         raise DatasetError(f"{name or root}: another process is writing this dataset (it holds {LOCK}); "
-                           "wait for it to finish") from None
-    except (ImportError, OSError):      # no flock here (Windows, some network file systems)
-        pass
+                           "wait for it to finish")
     _held_locks[key] = fd
 
 

@@ -25,7 +25,6 @@ not hold are deleted; a store has no lock, so two runs into one store URL are th
 """
 from __future__ import annotations
 
-import fcntl
 import json
 import logging
 import os
@@ -37,6 +36,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from benchmark.core.exceptions import UsageError
+from benchmark.core.locks import try_lock
 from benchmark.data.store import StorePath, atomic_write, location
 
 log = logging.getLogger("occbench")
@@ -73,15 +73,12 @@ def held(out: "str | Path | StorePath") -> Iterator[None]:
         lock = out.parent / f".{out.name}.occbench.lock"
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+            fd = try_lock(lock, 0o666 & ~_umask())
         except OSError as exc:
             raise UsageError(f"--out {out}: cannot write in {out.parent} ({exc.strerror or exc})") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
+        if fd is None:
             raise UsageError(f"--out {out}: another occbench run is writing this report; wait for it "
-                             "to finish or choose another --out") from None
+                             "to finish or choose another --out")
         _held[out] = [fd, 1]
     try:
         yield
