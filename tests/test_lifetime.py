@@ -49,6 +49,11 @@ CASES = {
         benchmark.core.lifetime.parent_death_signal = lambda: False
         solvers.pnp.PnpSqpnp.solve = hold
     ''',
+    # the report's plot pool (report.plots.draw_plots, forked workers), each worker holding a plot
+    "plot pool": '''
+        import benchmark.report.plots as P
+        P.plot_rmse_vs_leds = P.plot_pe_cdf = P.plot_pe_map = hold
+    ''',
     # detection's pool (run.observe.detect_frames), here forced on for two small frames
     "detection pool": '''
         import benchmark.run.observe as P
@@ -112,8 +117,8 @@ def _markers(mark: Path, n: int):
 @pytest.mark.parametrize("case", list(CASES))
 def test_sigkill_of_evaluate_leaves_no_pool_worker(tiny, tmp_path, case):
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    if cpus < 2 and case.startswith("builtin"):
-        pytest.skip("one CPU: the built-ins run without a pool")
+    if cpus < 2 and (case.startswith("builtin") or case == "plot pool"):
+        pytest.skip("one CPU: the built-ins and the plots run without a pool")
     mark = tmp_path / "mark"
     mark.mkdir()
     script = PRELUDE + textwrap.dedent(CASES[case]) + textwrap.dedent(f'''

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import math
+import os
 import multiprocessing as mp
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -25,6 +26,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from benchmark.core import proc  # noqa: E402
+from benchmark.core.lifetime import die_with_parent  # noqa: E402
 from benchmark.core.names import safe_name  # noqa: E402
 from benchmark.data.store import atomic_write  # noqa: E402
 from benchmark.score import metrics as evaluate
@@ -325,7 +327,9 @@ def draw_plots(plots: Sequence[Plot]) -> list[Path]:
     workers = min(proc.cores(), len(plots))
     if workers < 2 or "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
         return [p.fn(*p.args) for p in plots]
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as ex:
+    # a worker dies with this process (SIGKILL included): an idle or busy one would outlive it
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=die_with_parent,
+                             initargs=(os.getpid(),)) as ex:
         futures = [ex.submit(p.fn, *p.args) for p in plots]
         try:
             return [f.result() for f in futures]
