@@ -15,7 +15,7 @@ import yaml
 
 from benchmark.run import cli
 from benchmark.core.camera import Camera
-from benchmark.run.cli import EXIT_CODES, main
+from benchmark.run.cli import EXIT_BUG, EXIT_CODES, EXIT_INTERRUPTED, EXIT_USER, main
 from benchmark.data.writer import DatasetWriter
 from scene_edits import edit
 
@@ -177,3 +177,56 @@ def test_every_exit_code_is_documented_in_help_and_readme():
     for code in EXIT_CODES:
         assert re.search(rf"^\s+{code}\s", epilog, re.M), code
         assert re.search(rf"\b{code}\b", line), code
+
+
+# ------------------------------------------------------------- every command, every exit code
+#: command -> (its arguments, the library function it hands the work to: where a fault is injected)
+COMMANDS = {
+    "render": (["render", "scenes/ci-small.yaml", "--out", "{tmp}/ds"], "benchmark.run.rendering.render_dataset"),
+    "evaluate": (["evaluate", "{tmp}/ds", "--out", "{tmp}/r"], "benchmark.run.evaluation.evaluate_dataset"),
+    "run": (["run", "scenes/ci-small.yaml", "--out", "{tmp}/r"], "benchmark.run.evaluation.run"),
+    "score": (["score", "{tmp}/ds", "{tmp}/est.csv", "--out", "{tmp}/r"],
+              "benchmark.run.evaluation.score_estimates"),
+    "detect": (["detect", "{tmp}/p.png", "--camera", "{tmp}/camera.json", "--leds", "{tmp}/leds.csv"],
+               "benchmark.detect.read_inputs"),
+    "locate": (["locate", "{tmp}/p.png", "--camera", "{tmp}/camera.json", "--leds", "{tmp}/leds.csv"],
+               "benchmark.run.locate.locate_files"),
+    "budget": (["budget", "scenes/paper-exp-realistic.yaml", "--out", "{tmp}/b"], "benchmark.run.budget.run_budget"),
+    "leaderboard": (["leaderboard", "--no-render", "--results", "{tmp}/res"],
+                    "benchmark.run.leaderboard.leaderboard"),
+    "solvers": (["solvers"], "benchmark.solve.registry.available_solvers"),
+}
+
+
+def _args(cmd: str, tmp: Path) -> list[str]:
+    return ["--quiet", *(a.format(tmp=tmp) for a in COMMANDS[cmd][0])]
+
+
+@pytest.mark.parametrize("cmd", list(COMMANDS))
+def test_every_command_maps_an_internal_fault_to_1_and_ctrl_c_to_130(cmd, tmp_path, capsys, monkeypatch):
+    """The fault is injected where the command hands its work to the library: the CLI's own
+    mapping is what is tested, for each command."""
+    target = COMMANDS[cmd][1]
+    monkeypatch.setattr(target, _boom(RuntimeError("injected fault")))
+    assert main(_args(cmd, tmp_path)) == EXIT_BUG, cmd
+    (line,) = stderr_lines(capsys)
+    assert "a bug in occbench" in line and "injected fault" in line, line
+    monkeypatch.setattr(target, _boom(KeyboardInterrupt()))
+    assert main(_args(cmd, tmp_path)) == EXIT_INTERRUPTED, cmd
+    assert "interrupted" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cmd", [c for c in COMMANDS if c not in ("solvers", "leaderboard")])
+def test_every_command_maps_a_missing_input_to_2_in_one_line(cmd, tmp_path, capsys):
+    """Nothing exists under tmp (no dataset, photo or estimates) or the scene names no preset."""
+    args = [a.replace("scenes/ci-small.yaml", str(tmp_path / "none.yaml"))
+            .replace("scenes/paper-exp-realistic.yaml", str(tmp_path / "none.yaml")) for a in _args(cmd, tmp_path)]
+    assert main(args) == EXIT_USER, cmd
+    (line,) = stderr_lines(capsys)
+    assert line.startswith("occbench: error: ") and str(tmp_path) in line, line
+
+
+def test_leaderboard_with_nothing_to_rank_is_2(tmp_path, capsys):
+    assert main(_args("leaderboard", tmp_path)) == EXIT_USER
+    (line,) = stderr_lines(capsys)
+    assert "no scene results to rank" in line
