@@ -265,12 +265,11 @@ def test_rendered_office_panels_ids(tmp_path):
     outline and nearest its projected centre; no blob in two outlines.  (Measured over all 20
     poses: 55 of 55 whole panels, 125 ids, none wrong.)"""
     pytest.importorskip("mitsuba")
+    from benchmark.data.reader import open_dataset
+    from benchmark.run import observe, rendering
     from benchmark.world import geometry as G
-    from benchmark.run import rendering as P
-    from benchmark.run import evaluation
-    from benchmark.run import observe
-    P.render_dataset(SCENE, tmp_path / "op", progress=False, max_poses=3)
-    ds = evaluation.open_dataset(tmp_path / "op")
+    rendering.render_dataset(SCENE, tmp_path / "op", progress=False, max_poses=3)
+    ds = open_dataset(tmp_path / "op")
     det = observe.detect_frames(ds, mode="decoded", progress=False)
     _, lp = ds.truth()
     poses = {p.pose_id: p for p in G.poses(SCENE)}
