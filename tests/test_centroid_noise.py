@@ -30,6 +30,7 @@ from benchmark.sensor import Sensor, compose
 
 from scene_edits import base
 from synthetic import scene_layers
+from tampering import rehash
 
 needs_kernel = pytest.mark.skipif(not sensor_kernel.available(),
                                   reason="windows equal the frame's pixels with the fused kernel only")
@@ -664,17 +665,6 @@ def tiny_ci(tmp_path_factory):
     return root
 
 
-def _rehash(ds):
-    """A manifest that matches altered files: what a careless (or hostile) producer writes."""
-    import hashlib
-    import json
-    m = json.loads((ds / "manifest.json").read_text())
-    for rel in m["files"]:
-        b = (ds / rel).read_bytes()
-        m["files"][rel] = {"sha256": hashlib.sha256(b).hexdigest(), "bytes": len(b)}
-    (ds / "manifest.json").write_text(json.dumps(m))
-
-
 def _tamper(edit):
     """A mutation of truth/centroid_noise.csv's text cells at its first measured row (i)."""
     def f(ds):
@@ -682,7 +672,7 @@ def _tamper(edit):
         i = int(np.flatnonzero(df.sigma_u_px != "")[0])
         df = edit(df, i)
         df.to_csv(ds / cn.TABLE, index=False)
-        _rehash(ds)
+        rehash(ds)
         return i, df
     return f
 

@@ -4,7 +4,6 @@ Each bad scene file or dataset gets one line (naming the file and the key, colum
 code 2, and nothing written; a misbehaving solver plug-in is recorded as a failure with its reason
 and the run goes on.  The datasets here are tiny renders (ci-small at 1/4 scale, one pose).
 """
-import hashlib
 import json
 import os
 import shutil
@@ -18,6 +17,7 @@ import yaml
 
 from benchmark.run.cli import main
 from scene_edits import base, edit
+from tampering import rehash
 
 TINY = ["--scale", "0.25", "--spp", "4", "--poses", "1"]
 
@@ -200,17 +200,6 @@ def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("tiny") / "ds"
     assert main(["--quiet", "render", "scenes/ci-small.yaml", "--out", str(root), *TINY]) == 0
     return root
-
-
-def rehash(ds):
-    """What a careless (or hostile) producer does: a manifest that matches the altered files."""
-    m = json.loads((ds / "manifest.json").read_text())
-    for rel in m["files"]:
-        p = ds / rel
-        if p.is_file() and not p.is_symlink():
-            b = p.read_bytes()
-            m["files"][rel] = {"sha256": hashlib.sha256(b).hexdigest(), "bytes": len(b)}
-    (ds / "manifest.json").write_text(json.dumps(m))
 
 
 def _manifest(fn):

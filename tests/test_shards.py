@@ -12,6 +12,7 @@ from benchmark import evaluate, observations, open_dataset
 from benchmark.run.cli import main
 from benchmark.core.exceptions import DatasetError
 from benchmark.data.shards import pack, shard_of
+from tampering import rehash
 
 TINY = ["--scale", "0.25", "--spp", "4"]     # ci-small: 4 poses, 8 frames
 
@@ -156,16 +157,6 @@ def tiny_sharded(tmp_path_factory):
     return render(tmp_path_factory.mktemp("tiny") / "ds", "--poses", "1", "--shards", "1")
 
 
-def _rehash(ds):
-    """A manifest that matches altered files: what a careless (or hostile) producer writes."""
-    import hashlib
-    m = json.loads((ds / "manifest.json").read_text())
-    for rel in m["files"]:
-        b = (ds / rel).read_bytes()
-        m["files"][rel] = {"sha256": hashlib.sha256(b).hexdigest(), "bytes": len(b)}
-    (ds / "manifest.json").write_text(json.dumps(m))
-
-
 def test_a_dataset_whose_shard_holds_a_member_twice_is_refused(tiny_sharded, tmp_path, capsys):
     """A member appended again under its name (what ``tar -r`` does): one reader takes the first,
     another the last; refused on read, naming the shard and the member, and by `occbench
@@ -181,7 +172,7 @@ def test_a_dataset_whose_shard_holds_a_member_twice_is_refused(tiny_sharded, tmp
         info = tarfile.TarInfo(first.name)
         info.size = len(data)
         tar.addfile(info, io.BytesIO(data))
-    _rehash(ds)
+    rehash(ds)
     want = f"{shard}: member '{first.name}' appears twice"
     with pytest.raises(DatasetError, match=want):
         open_dataset(ds)
@@ -199,7 +190,7 @@ def test_two_frames_naming_one_image_are_refused(tiny_sharded, tmp_path, same):
     frames = pd.read_csv(ds / "frames.csv", dtype=str, keep_default_na=False)
     frames.loc[1, "image"] = same(frames.image[0])
     frames.to_csv(ds / "frames.csv", index=False)
-    _rehash(ds)
+    rehash(ds)
     with pytest.raises(DatasetError, match=rf"^{ds / 'frames.csv'}: row 3: frame_id 1 names image "
                                            rf"'{frames.image[1]}', as frame_id 0 does \(row 2\)"):
         open_dataset(ds)
