@@ -230,3 +230,11 @@ def test_leaderboard_with_nothing_to_rank_is_2(tmp_path, capsys):
     assert main(_args("leaderboard", tmp_path)) == EXIT_USER
     (line,) = stderr_lines(capsys)
     assert "no scene results to rank" in line
+
+
+def test_version_is_the_manifests(capsys):
+    from benchmark.data.manifest import package_version
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"occbench {package_version()}" != "occbench 0+unknown"

@@ -127,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="occbench", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
         description="occbench: a physically rendered benchmark for camera-based indoor positioning "
                     "with ceiling LEDs (optical camera communication).")
+    from benchmark.data.manifest import package_version       # light: no numerical library
+    ap.add_argument("--version", action="version", version=f"occbench {package_version()}",
+                    help="print the version (the one every dataset's manifest records) and exit")
     _common_args(ap, False)
     common = argparse.ArgumentParser(add_help=False)
     _common_args(common, argparse.SUPPRESS)
