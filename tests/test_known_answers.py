@@ -334,3 +334,16 @@ def test_metrics_against_hand_computed_numbers():
         assert m.loc["a", col] == pytest.approx(want, rel=1e-12, abs=1e-15), col
     assert m.loc["b", "rmse_3d_m"] == pytest.approx(0.05, rel=1e-12)
     assert m.loc["b", "fail_rate"] == 0.0 and m.loc["b", "n_frames"] == 1
+
+
+def test_failure_rate_over_the_solvable_frames():
+    """Solver a's six frames with 5, 3, 2, 4, 1, 3 LEDs whole in view: four solvable (≥ 3); of
+    them the wrong root (frame 3) and the missing estimate (frame 5) failed: 2 of 4."""
+    t = hand_table()
+    t["captured_leds"] = [5, 3, 2, 4, 1, 3, 6]
+    m = metrics(score_frames(t, fail_threshold_m=0.25)).set_index("solver")
+    assert m.loc["a", "n_solvable"] == 4 and m.loc["a", "fail_rate_solvable"] == pytest.approx(0.5)
+    assert m.loc["a", "fail_rate"] == pytest.approx(0.5)          # over all six: 3 of 6
+    assert m.loc["b", "n_solvable"] == 1 and m.loc["b", "fail_rate_solvable"] == 0.0
+    no_truth = metrics(score_frames(hand_table(), fail_threshold_m=0.25))
+    assert no_truth["fail_rate_solvable"].isna().all()             # unknown, not zero

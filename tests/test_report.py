@@ -103,7 +103,7 @@ def test_scene_report_files(results):
         assert img[..., :3].std() > 0.05, f"{name} looks blank"
 
     md = (d / "summary.md").read_text()
-    assert "| solver | LEDs on | frames | failed | RMSE_x (mm)" in md
+    assert "| solver | LEDs on | frames | failed | solvable frames | failed of solvable | RMSE_x (mm)" in md
     assert "By number of LEDs captured" in md
     for name in ("rmse_vs_leds.png", "pe_cdf.png", "pe_map_alpha.png"):
         assert f"]({name})" in md

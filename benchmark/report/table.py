@@ -72,6 +72,8 @@ COLUMNS: dict[str, Column] = {c.key: c for c in (
     Column("scene", "scene", "text"), Column("rank", "rank", "num"), Column("solver", "solver", "text"),
     Column("led_count", "LEDs", "num"), Column("n_frames", "frames", "int"),
     Column("fail_rate", "failed", "pct"),
+    Column("n_solvable", "solvable frames", "int"),
+    Column("fail_rate_solvable", "failed of solvable", "pct"),
     Column("rmse_x_m", "RMSE_x", "mm"), Column("rmse_y_m", "RMSE_y", "mm"), Column("rmse_z_m", "RMSE_z", "mm"),
     Column("rmse_3d_m", "RMSE_3D", "mm"), Column("rmse_eq2_3d_m", "RMSE_3D eq.2", "mm"),
     Column("n_no_estimate", "no estimate", "int"), Column("median_m", "median", "mm"), Column("p90_m", "p90", "mm"),
@@ -90,11 +92,11 @@ COLUMNS: dict[str, Column] = {c.key: c for c in (
 )}
 
 LEADERBOARD_KEYS = ("rank", "solver", "led_count", "rmse_3d_m", "rmse_x_m", "rmse_y_m", "rmse_z_m",
-                    "median_m", "p90_m", "fail_rate", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m",
+                    "median_m", "p90_m", "fail_rate", "fail_rate_solvable", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m",
                     "efficiency", "bound_note", "bias_rmse_3d_m", "median_time_ms", "package_version",
                     "dataset_hash")
 PAGE_KEYS = ("scene", *LEADERBOARD_KEYS)
-SUMMARY_METRICS = ("n_frames", "fail_rate", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m",
+SUMMARY_METRICS = ("n_frames", "fail_rate", "n_solvable", "fail_rate_solvable", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m", "median_m",
                    "p90_m", "max_m", "rmse_eq2_3d_m", "n_no_estimate", "crlb_rmse_3d_m", "efficiency",
                    "n_bound_frames", "bias_rmse_3d_m", "n_cut_frames", "rmse_3d_uncut_m", "n_mirror_frames",
                    "rmse_3d_unmirrored_m", "median_time_ms")

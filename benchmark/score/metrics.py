@@ -68,7 +68,13 @@ __all__ = ["DEFAULT_FAIL_THRESHOLD_M", "PER_FRAME_COLUMNS", "METRIC_COLUMNS", "s
 PER_FRAME_COLUMNS = ("frame_id", "pose_id", "led_count", "captured_leds", "solver", "ok", "reason",
                      "x_m", "y_m", "z_m", "true_x_m", "true_y_m", "true_z_m", "time_ms")
 
-METRIC_COLUMNS = ("n_frames", "n_ok", "n_no_estimate", "fail_rate", "fail_threshold_m",
+#: a frame can be solved when the truth puts at least this many LEDs (or panels) wholly in its view
+#: (``captured_leds``: in the image whole and hidden by nothing): judged from the geometry, never
+#: from what a solver made of it
+SOLVABLE_MIN_LEDS = 3
+
+METRIC_COLUMNS = ("n_frames", "n_ok", "n_no_estimate", "fail_rate", "n_solvable", "fail_rate_solvable",
+                  "fail_threshold_m",
                   "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_3d_m",
                   "rmse_eq2_x_m", "rmse_eq2_y_m", "rmse_eq2_z_m", "rmse_eq2_3d_m",
                   "mean_m", "median_m", "p90_m", "max_m", "median_time_ms",
@@ -133,6 +139,16 @@ def _threshold(g: pd.DataFrame) -> float:
     return float(t[0]) if t.size and np.all(t == t[0]) else float("nan")
 
 
+def _solvable(g: pd.DataFrame) -> dict[str, Any]:
+    """``n_solvable`` frames (:data:`SOLVABLE_MIN_LEDS` or more whole in view) and the failure
+    rate over them: what tells a solver that fails from frames that no solver can solve."""
+    if "captured_leds" not in g:
+        return {"n_solvable": np.nan, "fail_rate_solvable": float("nan")}
+    can = g["captured_leds"].to_numpy(dtype=float) >= SOLVABLE_MIN_LEDS
+    failed = g["failed"].to_numpy(dtype=bool)[can]
+    return {"n_solvable": int(can.sum()), "fail_rate_solvable": float(failed.mean()) if can.any() else float("nan")}
+
+
 def _group_metrics(g: pd.DataFrame) -> dict[str, Any]:
     good = g[~g["failed"].to_numpy(dtype=bool)]
     pe = good["pe_m"].to_numpy(dtype=float)
@@ -144,6 +160,7 @@ def _group_metrics(g: pd.DataFrame) -> dict[str, Any]:
         "n_ok": len(good),
         "n_no_estimate": n - len(est),
         "fail_rate": float(g["failed"].mean()) if n else float("nan"),
+        **_solvable(g),
         "fail_threshold_m": _threshold(g),
         "rmse_x_m": _rms(good["ex"].to_numpy(dtype=float)),
         "rmse_y_m": _rms(good["ey"].to_numpy(dtype=float)),
@@ -206,7 +223,8 @@ def metrics(scored: pd.DataFrame, by: Sequence[str] | str = ("solver", "led_coun
     ``crlb_rmse_{x,y,z}_m`` per axis where the per-frame ``crlb_{x,y,z}_m`` columns exist; and
     :data:`CUT_COLUMNS` where the frames have ``cut_leds``: results without the frames that hold a
     cut LED beside those over all of them; :data:`MIRROR_COLUMNS` likewise where they have
-    ``mirror_images``).  Works
+    ``mirror_images``; ``n_solvable`` and ``fail_rate_solvable`` over the frames with at least
+    :data:`SOLVABLE_MIN_LEDS` LEDs whole in view, NaN without ``captured_leds``).  Works
     with ``by=('solver', 'captured_leds')`` or with a ``scene`` column just the same.
     """
     by = [by] if isinstance(by, str) else list(by)
