@@ -235,11 +235,6 @@ def _rms_finite(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x ** 2))) if x.size else float("nan")
 
 
-def centroid_floor_px(image: np.ndarray, det: Detections) -> float:
-    """The RMS over the blobs of :func:`centroid_floors_px` (the module docstring, (b))."""
-    return _rms_finite(centroid_floors_px(image, det))
-
-
 def centroid_floors_px(image: np.ndarray, det: Detections) -> np.ndarray:
     """Each blob's σ_noise / √(Σ (∂I/∂s)²) (px; NaN where its noise outweighs its gradients): s is
     the axis along which the blob's pixels vary least (along its lines: stripes vary across them),

@@ -194,8 +194,9 @@ def option_ranges(factory: Any) -> dict[str, tuple[float | None, float | None]]:
 
 def check_ranges(factory: Any, values: dict[str, Any], spec: str) -> None:
     """A :class:`SolverError` for the first option outside its declared range, before any work."""
+    ranges = option_ranges(factory)
     for key, value in values.items():
-        low, high = option_ranges(factory).get(key, (None, None))
+        low, high = ranges.get(key, (None, None))
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             continue
         if (low is not None and value < low) or (high is not None and value > high):
